@@ -3,7 +3,7 @@
     python benchmarks/ablation.py [--missing 5,8,10,15,20] [--seeds 0] [--json out.json] [--variants a,b]
 
 For each subject of ../shared/data/cmu41, models are trained on the other subjects only and
-the subject's takes are filled under every scenario of ``mocap_core.evaluation``; errors are
+the subject's takes are filled under every scenario of ``mocap_core.evaluation.scoring``; errors are
 pooled over all held-out takes. Prints one table per scenario group.
 """
 
@@ -21,10 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine, subject_of
 
 from mocap_core import CMU41, LiuMcMillanFiller, SplineInterpolationFiller
-from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.c3d_io import read_take
-from mocap_core.evaluation import evaluate
-from mocap_core.trial_pca import TrialPCAFiller
+from mocap_core.evaluation.scoring import evaluate
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.io.c3d import read_take
 
 VARIANTS = {
     "prior only": dict(use_take_statistics=False, border_correction=False, short_gap_s=0.0),
@@ -65,7 +65,7 @@ def main() -> int:
                 "liu2006": lambda m=liu: m,
             }[name]()
         for variant in args.variants.split(","):
-            methods[variant] = AdaptiveFiller.from_trained(liu, **(VARIANTS[variant] | extra))
+            methods[variant] = AdaptiveFiller(prior_model=liu, **(VARIANTS[variant] | extra))
         order = list(methods)
         res = evaluate(
             [takes[n] for n in held],

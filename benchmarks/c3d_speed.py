@@ -14,7 +14,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, best_seconds, machine
 
-from mocap_core.c3d_io import read_take, write_filled_c3d
+from mocap_core.io.c3d import read_take, write_filled_c3d
 
 
 def main() -> int:

@@ -20,9 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, best_seconds, machine, timed_peak
 
 from mocap_core import CMU41, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller, Take
-from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.c3d_io import read_take
-from mocap_core.protocol import window_gaps
+from mocap_core.evaluation.protocol import window_gaps
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.io.c3d import read_take
 
 
 def long_take(source: Take, n_frames: int) -> Take:
@@ -43,7 +43,7 @@ def main() -> int:
     model = LiuMcMillanFiller().fit(train)
     print(f"trained on {sum(t.n_frames for t in train)} frames in {time.perf_counter() - t0:.2f} s ({machine()})")
     available = {
-        "adaptive": AdaptiveFiller.from_trained(model),
+        "adaptive": AdaptiveFiller(prior_model=model),
         "liu2006": model,
         "global-pca": model.as_global_pca(),
         "spline": SplineInterpolationFiller(),

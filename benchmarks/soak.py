@@ -19,9 +19,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine
 
 from mocap_core import CMU41, LiuMcMillanFiller
-from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.c3d_io import read_take
-from mocap_core.protocol import window_gaps
+from mocap_core.evaluation.protocol import window_gaps
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.io.c3d import read_take
 
 
 def rss_mb() -> float:
@@ -38,7 +38,7 @@ def main() -> int:
     args = parser.parse_args()
     takes = {p.name: read_take(p, CMU41) for p in sorted((DATA / "cmu41").glob("*.c3d"))}
     model = LiuMcMillanFiller().fit([t for n, t in takes.items() if not n.startswith("85_")])
-    filler = AdaptiveFiller.from_trained(model) if args.method == "adaptive" else model
+    filler = AdaptiveFiller(prior_model=model) if args.method == "adaptive" else model
     source = takes["85_12.c3d"]
     reps = int(np.ceil(args.frames / source.n_frames))
     take = source.with_positions(np.concatenate([source.positions] * reps)[: args.frames])

@@ -17,7 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine, timed_peak
 
 from mocap_core import CMU41, LiuMcMillanFiller
-from mocap_core.c3d_io import read_take
+from mocap_core.io.c3d import read_take
 
 
 def subset(takes, n_frames):

@@ -8,16 +8,17 @@ import sys
 import time
 from pathlib import Path
 
-from mocap_core.c3d_io import C3DError, atomic_write, read_take, write_filled_c3d
 from mocap_core.fill_report import gap_report
-from mocap_core.liu2006 import LiuMcMillanFiller
+from mocap_core.fillers.liu2006 import LiuMcMillanFiller
+from mocap_core.fillers.registry import METHODS, build_methods
+from mocap_core.io.c3d import C3DError, read_take, write_filled_c3d
+from mocap_core.io.files import atomic_write
+from mocap_core.io.model_store import save_model
+from mocap_core.io.parquet import write_result_parquet
+from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
-from mocap_core.model_io import save_model
-from mocap_core.parquet_io import write_result_parquet
 from mocap_core.take import MIN_SEEN_MARKER_SHARE, Take, gap_runs
-from mocap_core.trc_io import write_trc
 from mocap_fill.inputs import expand_inputs, resolve_marker_set
-from mocap_fill.methods import METHODS, build_methods
 
 
 def _parse_params(items: list[str]) -> dict:
@@ -134,7 +135,7 @@ def _int_list(text: str) -> list[int]:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from mocap_fill.evaluate import run_evaluation
+    from mocap_core.evaluation.runner import run_evaluation
 
     report = Path(args.report)
     results = run_evaluation(

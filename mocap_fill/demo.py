@@ -6,11 +6,11 @@ import time
 from pathlib import Path
 
 from mocap_core import CMU41, GlobalPCAFiller, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller
-from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.c3d_io import read_take, write_filled_c3d
-from mocap_core.model_io import save_model
-from mocap_core.protocol import rmse_per_marker, window_gaps
-from mocap_core.trial_pca import TrialPCAFiller
+from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.io.c3d import read_take, write_filled_c3d
+from mocap_core.io.model_store import save_model
 
 SAMPLES = Path(__file__).resolve().parent / "samples"
 TRAIN_FILES = ("02_05.c3d", "85_02.c3d")
@@ -30,7 +30,7 @@ def run_demo(workdir: Path, seed: int = 0) -> dict[str, dict[int, float]]:
     )
     save_model(model, workdir / "model")
     methods = {
-        "adaptive": AdaptiveFiller.from_trained(model),
+        "adaptive": AdaptiveFiller(prior_model=model),
         "liu2006": model,
         "global-pca": GlobalPCAFiller(model.global_variance).fit(train),
         "trial-pca": TrialPCAFiller(),
@@ -60,7 +60,7 @@ def run_pipeline_demo(workdir: Path, seed: int = 0) -> dict:
     ``workdir``: ingest and train on the bundled manifest, then bulk-fill a gapped take."""
     import json
 
-    from mocap_core.c3d_io import file_sha256
+    from mocap_core.io.files import file_sha256
     from pipelines import settings
 
     settings.configure(workdir / "state")

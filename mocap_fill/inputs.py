@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mocap_core.c3d_io import infer_marker_set_from_files
+from mocap_core.io.c3d import infer_marker_set_from_files
 from mocap_core.markerset import BUILTIN_MARKER_SETS, MarkerSet, builtin_marker_set
 
 

@@ -60,7 +60,7 @@ def _ints(text: str) -> list[int]:
 
 
 def _params(items: list[str]) -> dict:
-    from mocap_core.liu2006 import LiuMcMillanFiller
+    from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 
     defaults = LiuMcMillanFiller().get_params()
     out = {}

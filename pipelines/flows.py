@@ -15,16 +15,17 @@ from prefect import flow, get_run_logger, task, unmapped
 from prefect.cache_policies import TASK_SOURCE, CacheKeyFnPolicy
 from prefect.task_runners import ThreadPoolTaskRunner
 
-from mocap_core.c3d_io import C3DError, atomic_write, read_take
 from mocap_core.fill_report import gap_report
-from mocap_core.liu2006 import LiuMcMillanFiller
+from mocap_core.fillers.liu2006 import LiuMcMillanFiller
+from mocap_core.io.c3d import C3DError, read_take
+from mocap_core.io.files import atomic_write, file_sha256
+from mocap_core.io.model_store import load_model, save_model
+from mocap_core.io.parquet import write_result_parquet
 from mocap_core.markerset import builtin_marker_set
-from mocap_core.model_io import load_model, save_model
-from mocap_core.parquet_io import write_result_parquet
 from mocap_core.take import MIN_SEEN_MARKER_SHARE
 from pipelines import settings, store, tracking
 from pipelines.locking import folder_lock, remove_stale_parts
-from pipelines.manifest import ManifestError, file_sha256, read_manifest, resolve_entry
+from pipelines.manifest import ManifestError, read_manifest, resolve_entry
 
 
 def _content_key(_context, parameters: dict) -> str:
@@ -106,7 +107,7 @@ def evaluate_task(
     model_dir: str, parquet_paths: list[str], missing: list[int], seeds: list[int], report_dir: str
 ) -> dict:
     """The evaluation protocol on the test takes, with its report (tables and figures)."""
-    from mocap_fill.evaluate import evaluate_takes
+    from mocap_core.evaluation.runner import evaluate_takes
 
     takes = [store.read_take(Path(p)) for p in parquet_paths]
     return evaluate_takes(takes, model_dir, EVALUATED_METHODS, list(missing), list(seeds), Path(report_dir))
@@ -201,9 +202,9 @@ def train_flow(
 def fill_take_task(source: str, model_dir: str, model_version: str, outbox: str) -> dict:
     """Fill one take with the model; a take in another marker set than the model's is filled
     by trial-pca on its own markers instead (and the report says so)."""
-    from mocap_core.adaptive import AdaptiveFiller
-    from mocap_core.c3d_io import write_filled_c3d
-    from mocap_core.trial_pca import TrialPCAFiller
+    from mocap_core.fillers.adaptive import AdaptiveFiller
+    from mocap_core.fillers.trial_pca import TrialPCAFiller
+    from mocap_core.io.c3d import write_filled_c3d
 
     path, out = Path(source), Path(outbox)
     note = ""
@@ -211,7 +212,7 @@ def fill_take_task(source: str, model_dir: str, model_version: str, outbox: str)
         model = _model(model_dir, (Path(model_dir) / "model.json").stat().st_mtime_ns)
         take = read_take(path, model.marker_set_)
         if take.seen_marker_share >= MIN_SEEN_MARKER_SHARE:
-            result = AdaptiveFiller.from_trained(model).fill(take)
+            result = AdaptiveFiller(prior_model=model).fill(take)
         else:
             note = f"marker set differs from the model's {model.marker_set_.name!r}: filled by trial-pca"
             take = read_take(path)

@@ -9,12 +9,13 @@ URL (file://, http://, https://), fetched once into a local cache and verified.
 from __future__ import annotations
 
 import csv
-import hashlib
 import shutil
 import urllib.parse
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
+
+from mocap_core.io.files import file_sha256
 
 COLUMNS = ("take_id", "subject", "description", "path", "sha256", "split", "marker_set")
 
@@ -44,14 +45,6 @@ class Manifest:
 
     def split(self, which: str) -> list[Entry]:
         return [e for e in self.entries if e.split == which]
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def read_manifest(path: str | Path) -> Manifest:

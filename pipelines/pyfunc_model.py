@@ -10,15 +10,15 @@ import pandas as pd
 
 class MocapFillModel(mlflow.pyfunc.PythonModel):
     """pyfunc face of a mocap-fill model: predict takes one take as a DataFrame in the long
-    format of mocap_core.parquet_io (frame, marker, x, y, z; NaN where missing) and returns it
+    format of mocap_core.io.parquet (frame, marker, x, y, z; NaN where missing) and returns it
     filled, with ``filled`` and ``std_mm`` columns."""
 
     def load_context(self, context) -> None:
-        from mocap_core.adaptive import AdaptiveFiller
-        from mocap_core.model_io import load_model
+        from mocap_core.fillers.adaptive import AdaptiveFiller
+        from mocap_core.io.model_store import load_model
 
         self.model = load_model(context.artifacts["model_dir"])
-        self.filler = AdaptiveFiller.from_trained(self.model)
+        self.filler = AdaptiveFiller(prior_model=self.model)
 
     def predict(self, context, model_input: pd.DataFrame, params=None) -> pd.DataFrame:
         from mocap_core.take import Take

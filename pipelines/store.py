@@ -1,7 +1,7 @@
 """The Parquet take store: one file per take, partitioned by dataset and subject.
 
 Layout: ``ROOT/dataset=<name>/subject=<id>/<take_id>.parquet``. Columns are those of
-``mocap_core.parquet_io`` (one row per frame and marker: frame, time_s, marker, x, y, z,
+``mocap_core.io.parquet`` (one row per frame and marker: frame, time_s, marker, x, y, z,
 observed, filled, std_mm); file metadata adds take_id, subject, dataset, frame_rate,
 marker_set and source_sha256.
 """
@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap_core.c3d_io import atomic_write
+from mocap_core.io.files import atomic_write
+from mocap_core.io.parquet import result_table
 from mocap_core.markerset import MarkerSet
-from mocap_core.parquet_io import result_table
 from mocap_core.result import FillResult
 from mocap_core.take import Take
 

@@ -4,9 +4,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mocap_core import CMU41, SplineInterpolationFiller
-from mocap_core.adaptive import AdaptiveFiller, bridge_factor
-from mocap_core.protocol import rmse_per_marker, window_gaps
-from mocap_core.trial_pca import TrialPCAFiller
+from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
+from mocap_core.fillers.adaptive import AdaptiveFiller, bridge_factor
+from mocap_core.fillers.trial_pca import TrialPCAFiller
 
 
 def _gapped(take, n_missing, seed=0):
@@ -20,7 +20,7 @@ def test_adaptive_beats_the_peers_on_a_held_out_subject(n_missing, liu_model, he
     score = {
         name: rmse_per_marker(held_out.positions, f.fill(gapped).take.positions, removed)
         for name, f in {
-            "adaptive": AdaptiveFiller.from_trained(liu_model),
+            "adaptive": AdaptiveFiller(prior_model=liu_model),
             "trial-pca": TrialPCAFiller(),
             "global-pca": liu_model.as_global_pca(),
             "liu2006": liu_model,
@@ -34,7 +34,7 @@ def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
 
     def rmse(**params):
         return rmse_per_marker(
-            held_out.positions, AdaptiveFiller.from_trained(liu_model, **params).fill(gapped).take.positions, removed
+            held_out.positions, AdaptiveFiller(prior_model=liu_model, **params).fill(gapped).take.positions, removed
         )
 
     prior_only = rmse(use_take_statistics=False, border_correction=False)
@@ -51,7 +51,7 @@ def test_estimates_meet_the_observed_trajectory_at_gap_borders(liu_model_small, 
     gapped = take.with_missing(removed)
     jumps = {}
     for name, filler in {
-        "adaptive": AdaptiveFiller.from_trained(liu_model_small),
+        "adaptive": AdaptiveFiller(prior_model=liu_model_small),
         "global-pca": liu_model_small.as_global_pca(),
     }.items():
         out = filler.fill(gapped).take.positions[:, marker]
@@ -66,7 +66,7 @@ def test_short_gaps_are_filled_by_spline(liu_model_small, sample_takes):
     removed = np.zeros(take.observed.shape, dtype=bool)
     removed[100:108, [3, 20]] = True  # 8 frames, under 0.1 s
     gapped = take.with_missing(removed)
-    ours = AdaptiveFiller.from_trained(liu_model_small).fill(gapped).take.positions
+    ours = AdaptiveFiller(prior_model=liu_model_small).fill(gapped).take.positions
     spline = SplineInterpolationFiller().fill(gapped).take.positions
     np.testing.assert_array_equal(ours[removed], spline[removed])
 
@@ -75,7 +75,7 @@ def test_a_marker_never_seen_in_the_take_is_estimated_from_the_prior(liu_model, 
     removed = np.zeros(held_out.observed.shape, dtype=bool)
     removed[:, CMU41.index("RELB")] = True
     gapped = held_out.with_missing(removed)
-    result = AdaptiveFiller.from_trained(liu_model).fill(gapped)
+    result = AdaptiveFiller(prior_model=liu_model).fill(gapped)
     assert result.filled[:, CMU41.index("RELB")].all()
     ours = rmse_per_marker(held_out.positions, result.take.positions, removed)
     glob = rmse_per_marker(held_out.positions, liu_model.as_global_pca().fill(gapped).take.positions, removed)
@@ -84,10 +84,10 @@ def test_a_marker_never_seen_in_the_take_is_estimated_from_the_prior(liu_model, 
 
 def test_std_is_given_exactly_for_filled_samples(liu_model_small, sample_takes):
     gapped, removed = _gapped(sample_takes["85_02.c3d"], 10)
-    result = AdaptiveFiller.from_trained(liu_model_small).fill(gapped)
+    result = AdaptiveFiller(prior_model=liu_model_small).fill(gapped)
     assert np.isfinite(result.std_mm[result.filled]).all() and (result.std_mm[result.filled] > 0).all()
     assert np.isnan(result.std_mm[~result.filled]).all()
-    limited = AdaptiveFiller.from_trained(liu_model_small, max_std_mm=float(np.median(result.std_mm[removed])))
+    limited = AdaptiveFiller(prior_model=liu_model_small, max_std_mm=float(np.median(result.std_mm[removed])))
     capped = limited.fill(gapped)
     assert 0 < capped.n_filled < result.n_filled
     assert (capped.std_mm[capped.filled] <= limited.max_std_mm).all()
@@ -119,7 +119,7 @@ def test_fill_keeps_its_promises_for_random_gaps(liu_model_small, sample_takes, 
     if rng.random() < 0.3:
         removed[: int(rng.integers(1, 50)), : int(rng.integers(30, 41))] = True  # frames with few markers
     gapped = take.with_missing(removed)
-    for filler in (AdaptiveFiller.from_trained(liu_model_small), liu_model_small):
+    for filler in (AdaptiveFiller(prior_model=liu_model_small), liu_model_small):
         result = filler.fill(gapped)
         obs = gapped.observed
         assert np.array_equal(result.take.positions[obs], gapped.positions[obs])

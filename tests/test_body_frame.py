@@ -1,7 +1,7 @@
 import numpy as np
 
 from mocap_core import CMU41
-from mocap_core.body_frame import direct_frames, estimate_frames, to_body, to_world
+from mocap_core.kernels.body_frame import direct_frames, estimate_frames, to_body, to_world
 
 
 def test_body_frame_definition_and_exact_inverse(sample_takes):
@@ -23,7 +23,9 @@ def test_frame_found_from_torso_when_c7_and_a_shoulder_are_missing(liu_model_sma
     removed[:, [CMU41.index("C7"), CMU41.index("LSHO")]] = True
     gapped = take.with_missing(removed)
     assert not direct_frames(gapped.positions, CMU41).known.any()
-    found = estimate_frames(gapped.positions, CMU41, liu_model_small.template_index_, liu_model_small.template_)
+    found = estimate_frames(
+        gapped.positions, CMU41, liu_model_small.body_space_.template_index, liu_model_small.body_space_.template
+    )
     assert found.known.all()
     heading_error = np.degrees(np.abs(np.angle(np.exp(1j * (found.heading - truth.heading)))))
     origin_error = np.linalg.norm(found.origin - truth.origin, axis=1)

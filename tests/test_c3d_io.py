@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, C3DError, MarkerSet, read_take, write_filled_c3d
-from mocap_core.c3d_io import marker_labels
+from mocap_core.io.c3d import marker_labels
 from mocap_core.markerset import canonical_label
 from tests.conftest import CMU41_DIR, SAMPLES, needs_cmu41
 

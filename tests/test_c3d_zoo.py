@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from mocap_core.c3d_io import C3DError, read_take
+from mocap_core.io.c3d import C3DError, read_take
 from tests.conftest import SHARED
 
 ZOO = SHARED / "c3d_zoo"
@@ -44,7 +44,7 @@ def test_zoo_file_reads_or_fails_clearly(path):
 def test_reading_the_whole_zoo_stays_under_a_gigabyte():
     script = (
         "import json, resource, sys, pathlib\n"
-        "from mocap_core.c3d_io import read_take, C3DError\n"
+        "from mocap_core.io.c3d import read_take, C3DError\n"
         "for p in sorted(pathlib.Path(sys.argv[1]).glob('*.c3d')):\n"
         "    try: read_take(p)\n"
         "    except C3DError: pass\n"

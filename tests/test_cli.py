@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, read_take
-from mocap_core.protocol import rmse_per_marker
+from mocap_core.evaluation.protocol import rmse_per_marker
+from mocap_core.fillers.registry import build_methods
 from mocap_fill.cli import main
-from mocap_fill.methods import build_methods
 from tests.conftest import SAMPLES, SHARED
 
 
@@ -18,7 +18,7 @@ def model_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def gapped_file(tmp_path_factory):
     """85_02 with a 2-second gap of the left wrist, written as a real C3D."""
-    from mocap_core.c3d_io import write_filled_c3d
+    from mocap_core.io.c3d import write_filled_c3d
 
     take = read_take(SAMPLES / "85_02.c3d", CMU41)
     removed = np.zeros(take.observed.shape, dtype=bool)

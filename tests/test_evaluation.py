@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from mocap_core.evaluation import Scenario, evaluate, scenarios
-from mocap_core.protocol import rmse_per_marker, window_gaps
+from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
+from mocap_core.evaluation.scoring import Scenario, evaluate, scenarios
 from mocap_core.result import FillResult
 from mocap_fill.cli import main
 from tests.conftest import SAMPLES

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, GlobalPCAFiller, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller
-from mocap_core.liu2006 import mixture_weights
-from mocap_core.model_io import _state_arrays
-from mocap_core.protocol import rmse_per_marker, window_gaps
+from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
+from mocap_core.fillers.liu2006 import mixture_weights
+from mocap_core.io.model_store import _state_arrays
 
 
 def _gapped(take, n_missing, seed=0):

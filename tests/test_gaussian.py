@@ -1,9 +1,9 @@
 import numpy as np
 
-from mocap_core.gaussian import GaussianModel, conditional, fit_gaussian_map
-from mocap_core.global_pca import complete_body_poses, training_covariance
-from mocap_core.protocol import window_gaps
-from mocap_core.subspace import pattern_groups
+from mocap_core.evaluation.protocol import window_gaps
+from mocap_core.fillers.body_space import complete_body_poses, training_covariance
+from mocap_core.kernels.gaussian import GaussianModel, conditional, fit_gaussian_map
+from mocap_core.kernels.subspace import pattern_groups
 
 
 def _reference_em(data, prior, prior_frames, n_iterations):

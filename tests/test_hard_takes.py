@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, C3DError, SplineInterpolationFiller, read_take
-from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.fill_report import gap_report
+from mocap_core.fillers.adaptive import AdaptiveFiller
 from tests.conftest import SAMPLES, SHARED
 
 ZOO = SHARED / "c3d_zoo"
@@ -41,7 +41,7 @@ def test_frames_with_every_marker_missing_are_left_and_reported(liu_model_small,
     removed[100:106] = True  # a 0.05 s blackout: short gaps are interpolated by spline
     removed[300:400, 7] = True
     gapped = take.with_missing(removed)
-    result = AdaptiveFiller.from_trained(liu_model_small).fill(gapped)
+    result = AdaptiveFiller(prior_model=liu_model_small).fill(gapped)
     assert result.unfilled[10:40].all() and result.filled[300:400, 7].all()
     spline = SplineInterpolationFiller().fill(gapped).take.positions
     np.testing.assert_array_equal(result.take.positions[100:106], spline[100:106])
@@ -53,7 +53,7 @@ def test_frames_with_every_marker_missing_are_left_and_reported(liu_model_small,
 def test_a_single_frame_take(liu_model_small, sample_takes):
     take = sample_takes["85_02.c3d"]
     one = take.with_positions(take.positions[200:201]).with_missing(np.eye(1, 41, 5, dtype=bool))
-    adaptive = AdaptiveFiller.from_trained(liu_model_small).fill(one)
+    adaptive = AdaptiveFiller(prior_model=liu_model_small).fill(one)
     assert adaptive.filled[0, 5] and np.isfinite(adaptive.take.positions[0, 5]).all()
     assert np.linalg.norm(adaptive.take.positions[0, 5] - take.positions[200, 5]) < 300.0
     spline = SplineInterpolationFiller().fill(one)  # nothing to interpolate from

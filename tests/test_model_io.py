@@ -3,8 +3,8 @@ import json
 import numpy as np
 import pytest
 
-from mocap_core.model_io import ModelFileError, load_model, save_model
-from mocap_core.protocol import window_gaps
+from mocap_core.evaluation.protocol import window_gaps
+from mocap_core.io.model_store import ModelFileError, load_model, save_model
 
 
 def test_save_load_round_trip_fills_the_same(tmp_path, liu_model_small, sample_takes):

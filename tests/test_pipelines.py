@@ -110,7 +110,7 @@ def test_train_logs_registers_and_compares(home, flows, trained):
 
     model = mlflow.pyfunc.load_model("models:/mocap-fill@champion")
     from mocap_core import CMU41, read_take
-    from mocap_core.parquet_io import result_table
+    from mocap_core.io.parquet import result_table
     from mocap_core.result import FillResult
 
     take = read_take(SAMPLES / "cmu_dribble_shoot_basketball.c3d", CMU41)

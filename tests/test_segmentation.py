@@ -1,7 +1,7 @@
 import numpy as np
 
-from mocap_core.global_pca import complete_body_poses
-from mocap_core.segmentation import ppca_segment
+from mocap_core.fillers.body_space import complete_body_poses
+from mocap_core.kernels.segmentation import ppca_segment
 
 
 def test_cut_found_where_two_real_behaviours_meet(sample_takes):

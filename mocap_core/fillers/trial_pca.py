@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 from sklearn.base import BaseEstimator
 
-from mocap_core.interpolation import LinearInterpolationFiller
+from mocap_core.fillers.interpolation import LinearInterpolationFiller
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
 

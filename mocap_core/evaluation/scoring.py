@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap_core.protocol import window_gaps
+from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.take import Take
 
 LONG_GAPS = ((1, 2.0), (3, 5.0), (5, 10.0))

@@ -27,12 +27,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mocap_core.body_frame import to_world
-from mocap_core.gaussian import GaussianModel, conditional, fit_gaussian_map
-from mocap_core.global_pca import BodyPoseFiller, training_covariance
-from mocap_core.interpolation import SplineInterpolationFiller
+from mocap_core.fillers.body_space import BodyPoseFiller
+from mocap_core.fillers.interpolation import SplineInterpolationFiller
+from mocap_core.kernels.body_frame import to_world
+from mocap_core.kernels.gaussian import conditional, fit_gaussian_map
+from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
-from mocap_core.subspace import pattern_groups
 from mocap_core.take import Take, gap_runs
 
 
@@ -85,6 +85,7 @@ class AdaptiveFiller(BodyPoseFiller):
 
     def __init__(
         self,
+        prior_model: BodyPoseFiller | None = None,
         prior_frames: float = 1000.0,
         n_em_iterations: int = 10,
         use_take_statistics: bool = True,
@@ -96,6 +97,7 @@ class AdaptiveFiller(BodyPoseFiller):
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
+        self.prior_model = prior_model
         self.prior_frames = prior_frames
         self.n_em_iterations = n_em_iterations
         self.use_take_statistics = use_take_statistics
@@ -107,32 +109,26 @@ class AdaptiveFiller(BodyPoseFiller):
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
 
-    def fit(self, takes: Sequence[Take]) -> AdaptiveFiller:
-        per_take = self._fit_body_space(takes)
-        poses = np.concatenate([p for p, _ in per_take])
-        self.prior_ = GaussianModel(mean=poses.mean(axis=0), covariance=training_covariance(poses))
+    def fit(self, takes: Sequence[Take] = ()) -> AdaptiveFiller:
+        """Learn the body space and prior from ``takes``, or, with a fitted ``prior_model``
+        (any trained filler of this package), share that model's body space."""
+        if self.prior_model is not None:
+            self.body_space_ = self.prior_model.body_space_
+        else:
+            self._fit_body_space(takes)
         return self
-
-    @classmethod
-    def from_trained(cls, model: BodyPoseFiller, **params) -> AdaptiveFiller:
-        """Use a trained model (any with a prior covariance) as the prior."""
-        out = cls(**params)
-        for name in ("marker_set_", "training_files_", "template_index_", "template_", "n_training_frames_"):
-            setattr(out, name, getattr(model, name))
-        out.prior_ = GaussianModel(mean=model.global_model_.mean, covariance=model.prior_covariance_)
-        return out
 
     def _estimate(self, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         groups = pattern_groups(np.isnan(body))
-        model = self.prior_
+        model = self.body_space_.pose_prior
         if self.use_take_statistics:
-            model = fit_gaussian_map(
-                body, self.prior_, self.prior_frames, n_iterations=self.n_em_iterations, groups=groups
-            )
+            model = fit_gaussian_map(body, model, self.prior_frames, n_iterations=self.n_em_iterations, groups=groups)
         completed, variance, _ = conditional(body, model, groups)
         return completed, variance, model
 
     def fill(self, take: Take) -> FillResult:
+        if not hasattr(self, "body_space_"):
+            self.fit()
         body, frames, enough = self._body_poses(take)
         n, m = take.n_frames, take.n_markers
         estimate = np.full_like(body, np.nan)

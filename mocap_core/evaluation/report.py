@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap_core.c3d_io import atomic_write
+from mocap_core.io.files import atomic_write
 
 
 def _versions() -> dict[str, str]:

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import hashlib
 import os
-import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from mocap_core.c3d_precheck import C3DFormatError, check_c3d
+from mocap_core.io.c3d_precheck import C3DFormatError, check_c3d
+from mocap_core.io.files import atomic_write, file_sha256
 from mocap_core.markerset import MarkerSet, canonical_label, infer_marker_set, is_unlabelled
 from mocap_core.take import Take
 
@@ -24,14 +23,6 @@ READ_MEMORY_HEADROOM = 3 * 2**30
 
 class C3DError(ValueError):
     """A C3D file that cannot be used, with the file named in the message."""
-
-
-def file_sha256(path: str | Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 @contextmanager
@@ -177,20 +168,6 @@ def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
         ignored_points=ignored,
         first_frame=int(c3d["header"]["points"]["first_frame"]),
     )
-
-
-def atomic_write(target: Path, write) -> None:
-    """Call ``write(temporary_path)`` then rename into place, so no partial file is ever seen."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    # The temporary name ends like the target: ezc3d appends ".c3d" to names that do not.
-    handle, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".part{target.suffix.lower()}", dir=target.parent)
-    os.close(handle)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_filled_c3d(source: str | Path, take: Take, target: str | Path) -> None:

@@ -5,12 +5,12 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from mocap_core.c3d_io import read_take
-from mocap_core.evaluation import evaluate, per_frame_error, stage_timings, trajectory_case
-from mocap_core.model_io import read_metadata
-from mocap_core.protocol import window_gaps
-from mocap_fill.methods import build_methods
-from mocap_fill.report import write_report
+from mocap_core.evaluation.protocol import window_gaps
+from mocap_core.evaluation.report import write_report
+from mocap_core.evaluation.scoring import evaluate, per_frame_error, stage_timings, trajectory_case
+from mocap_core.fillers.registry import build_methods
+from mocap_core.io.c3d import read_take
+from mocap_core.io.model_store import read_metadata
 
 TRAJECTORY_MARKERS = ("LWRA", "RWRA", "LANK")
 

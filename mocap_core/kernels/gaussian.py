@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap_core.subspace import pattern_groups
+from mocap_core.kernels.subspace import pattern_groups
 
 
 @dataclass(frozen=True)

@@ -16,12 +16,13 @@ from collections.abc import Sequence
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 
-from mocap_core.forest import ForestArrays
-from mocap_core.global_pca import GlobalPCAFiller, complete_body_poses
-from mocap_core.hierarchy import divisive_two_means, segment_feature
+from mocap_core.fillers.body_space import complete_body_poses
+from mocap_core.fillers.global_pca import GlobalPCAFiller
+from mocap_core.kernels.forest import ForestArrays
+from mocap_core.kernels.hierarchy import divisive_two_means, segment_feature
+from mocap_core.kernels.segmentation import ppca_segment
+from mocap_core.kernels.subspace import fit_pca, missing_patterns, solve_missing
 from mocap_core.result import FillResult
-from mocap_core.segmentation import ppca_segment
-from mocap_core.subspace import fit_pca, missing_patterns, solve_missing
 from mocap_core.take import Take
 
 

@@ -5,7 +5,6 @@ Nothing in a model directory is ever executed: the forest is stored as its trees
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from importlib import metadata
@@ -13,14 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap_core.c3d_io import atomic_write
-from mocap_core.forest import ForestArrays
-from mocap_core.global_pca import GlobalPCAFiller, linear_model_arrays, linear_model_from_arrays
-from mocap_core.liu2006 import LiuMcMillanFiller
+from mocap_core.fillers.body_space import BodySpace
+from mocap_core.fillers.global_pca import GlobalPCAFiller, linear_model_arrays, linear_model_from_arrays
+from mocap_core.fillers.liu2006 import LiuMcMillanFiller
+from mocap_core.io.files import atomic_write, file_sha256
+from mocap_core.kernels.forest import ForestArrays
 from mocap_core.markerset import MarkerSet
 
 FORMAT_NAME = "mocap-fill-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 METADATA_FILE = "model.json"
 ARRAYS_FILE = "arrays.npz"
 MODEL_CLASSES = {"liu2006": LiuMcMillanFiller, "global-pca": GlobalPCAFiller}
@@ -28,10 +28,6 @@ MODEL_CLASSES = {"liu2006": LiuMcMillanFiller, "global-pca": GlobalPCAFiller}
 
 class ModelFileError(ValueError):
     """A model directory that cannot be loaded, with the reason."""
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _package_version() -> str:
@@ -42,11 +38,7 @@ def _package_version() -> str:
 
 
 def _state_arrays(model: GlobalPCAFiller) -> dict[str, np.ndarray]:
-    arrays = {
-        "template_index": model.template_index_,
-        "template": model.template_,
-        "prior_covariance": model.prior_covariance_,
-    }
+    arrays = model.body_space_.to_arrays()
     arrays |= linear_model_arrays(model.global_model_, "global_")
     if isinstance(model, LiuMcMillanFiller):
         arrays["segment_lengths"] = model.segment_lengths_
@@ -80,7 +72,7 @@ def save_model(model: GlobalPCAFiller, directory: str | Path) -> Path:
             if isinstance(model, LiuMcMillanFiller)
             else {}
         ),
-        "files": {ARRAYS_FILE: _sha256(arrays_path)},
+        "files": {ARRAYS_FILE: file_sha256(arrays_path)},
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "mocap_fill_version": _package_version(),
     }
@@ -118,7 +110,7 @@ def load_model(directory: str | Path) -> GlobalPCAFiller:
     expected = (meta.get("files") or {}).get(ARRAYS_FILE)
     if not arrays_path.is_file():
         raise ModelFileError(f"{arrays_path}: missing")
-    if _sha256(arrays_path) != expected:
+    if file_sha256(arrays_path) != expected:
         raise ModelFileError(f"{arrays_path}: checksum does not match {METADATA_FILE} (changed or truncated)")
     cls = MODEL_CLASSES[meta["method"]]
     try:
@@ -137,19 +129,15 @@ def load_model(directory: str | Path) -> GlobalPCAFiller:
 
 
 def _restore(model: GlobalPCAFiller, arrays, meta: dict) -> None:
-    model.marker_set_ = MarkerSet.from_dict(meta["marker_set"])
-    model.training_files_ = list(meta.get("training_files", []))
-    model.n_training_frames_ = int(meta.get("n_training_frames", 0))
-    model.template_index_ = np.asarray(arrays["template_index"], dtype=np.int64)
-    model.template_ = np.asarray(arrays["template"], dtype=np.float64)
+    model.body_space_ = BodySpace.from_arrays(
+        arrays,
+        MarkerSet.from_dict(meta["marker_set"]),
+        meta.get("training_files", []),
+        int(meta.get("n_training_frames", 0)),
+    )
     model.global_model_ = linear_model_from_arrays(arrays, "global_")
-    model.prior_covariance_ = np.asarray(arrays["prior_covariance"], dtype=np.float64)
-    dim = 3 * len(model.marker_set_)
-    if (
-        model.global_model_.mean.shape != (dim,)
-        or model.global_model_.components.shape[1] != dim
-        or model.prior_covariance_.shape != (dim, dim)
-    ):
+    dim = model.body_space_.dimension
+    if model.global_model_.mean.shape != (dim,) or model.global_model_.components.shape[1] != dim:
         raise ModelFileError("global model does not match the marker set")
     if isinstance(model, LiuMcMillanFiller):
         model.segment_lengths_ = np.asarray(arrays["segment_lengths"])

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.interpolation import LinearInterpolationFiller, SplineInterpolationFiller
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.interpolation import LinearInterpolationFiller, SplineInterpolationFiller
+from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.io.model_store import load_model, read_metadata
 from mocap_core.markerset import MarkerSet
-from mocap_core.model_io import load_model, read_metadata
-from mocap_core.trial_pca import TrialPCAFiller
 
 METHODS = ("adaptive", "liu2006", "global-pca", "trial-pca", "spline", "linear")
 MODEL_METHODS = ("adaptive", "liu2006", "global-pca")
@@ -27,7 +27,7 @@ def build_methods(
     if "liu2006" in names and model.method != "liu2006":
         raise ValueError(f"{model_dir}: holds a {model.method} model, not liu2006")
     factories = {
-        "adaptive": lambda: AdaptiveFiller.from_trained(model, **(adaptive_params or {})),
+        "adaptive": lambda: AdaptiveFiller(prior_model=model, **(adaptive_params or {})),
         "liu2006": lambda: model,
         "global-pca": lambda: model.as_global_pca(),
         "trial-pca": TrialPCAFiller,

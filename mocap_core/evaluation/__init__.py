@@ -1,0 +1,1 @@
+"""Evaluation: the gap protocol, scoring, the runner and the report."""

@@ -1,0 +1,1 @@
+"""Gap fillers, one module per method, and the registry that names them."""

@@ -1,0 +1,1 @@
+"""Shared numerical kernels: body frame, linear subspaces, Gaussians, segmentation, clustering, forest."""
