@@ -132,8 +132,8 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
         "",
     ]
     md += _table(sc["protocol"], methods)
-    md += ["", "## Spline scenarios, long gaps and short gaps", ""]
-    md += _table({**sc["S1"], **sc["S2"], **sc["long"], **sc.get("short", {})}, methods)
+    md += ["", "## Spline scenarios, long gaps, one 2-s gap per marker and short gaps", ""]
+    md += _table({**sc["S1"], **sc["S2"], **sc["long"], **sc.get("single", {}), **sc.get("short", {})}, methods)
     if results.get("stage_ms_per_frame"):
         md += [
             "",

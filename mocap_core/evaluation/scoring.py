@@ -7,6 +7,8 @@ so samples missing in the original are never scored):
   complete (gaps only in the middle); ``S2``: the same, but the gaps also cover the start
   and the end of the take.
 - ``long``: 1, 3 or 5 markers missing continuously for 2, 5 or 10 seconds.
+- ``single``: 5 markers each missing for one 2-second gap somewhere inside the take, the rest
+  complete (complete frames remain, as in Gløersen & Federolf's evaluation).
 - ``short``: 5 markers missing in gaps of exactly 3, 6 or 11 frames (under 0.1 s at 120 Hz).
 """
 
@@ -18,12 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap_core.evaluation.protocol import window_gaps
+from mocap_core.evaluation.protocol import single_gaps, window_gaps
 from mocap_core.take import Take
 
 LONG_GAPS = ((1, 2.0), (3, 5.0), (5, 10.0))
 SHORT_GAP_FRAMES = (3, 6, 11)  # below 0.1 s at 120 Hz
 SPLINE_SCENARIO_MISSING = 8
+SINGLE_GAP = (5, 2.0)  # markers, seconds
 
 
 @dataclass(frozen=True)
@@ -34,8 +37,13 @@ class Scenario:
     window_s: float
     clear_ends: bool = False
     window_frames: int = 0  # a fixed gap length in frames, with an equal observed stretch between gaps
+    single_gap: bool = False  # one gap of window_s per chosen marker, not one per window
 
     def mask(self, take: Take, seed: int) -> np.ndarray:
+        if self.single_gap:
+            n_missing = min(self.n_missing, take.n_markers)
+            gap = max(1, round(self.window_s * take.frame_rate))
+            return single_gaps(take.n_frames, take.n_markers, n_missing, gap, seed) & take.observed
         window = self.window_frames or max(1, round(self.window_s * take.frame_rate))
         n_missing = min(self.n_missing, take.n_markers)
         mask = window_gaps(take.n_frames, take.n_markers, n_missing, window, seed)
@@ -54,6 +62,8 @@ def scenarios(missing: Iterable[int] = (5, 8, 10, 15, 20)) -> list[Scenario]:
     out.append(Scenario("S1", "S1", SPLINE_SCENARIO_MISSING, 1.0, clear_ends=True))
     out.append(Scenario("S2", "S2", SPLINE_SCENARIO_MISSING, 1.0))
     out += [Scenario("long", f"{n} x {s:g} s", n, s) for n, s in LONG_GAPS]
+    n, s = SINGLE_GAP
+    out.append(Scenario("single", f"{n} x one {s:g} s gap", n, s, single_gap=True))
     out += [Scenario("short", f"5 x {f} frames", 5, 0.0, clear_ends=True, window_frames=f) for f in SHORT_GAP_FRAMES]
     return out
 
