@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-import os
-from contextlib import contextmanager
+import struct
 from pathlib import Path
 
 import numpy as np
 
-from mocap_core.io.c3d_precheck import C3DFormatError, check_c3d
+from mocap_core.io.c3d_checks import C3DError, check_consistent, check_coordinates, memory_cap
+from mocap_core.io.c3d_labels import match_points, subject_prefix, subjects_of
+from mocap_core.io.c3d_points import ezc3d_like, read_block, write_long
+from mocap_core.io.c3d_precheck import MAX_HEADER_FRAMES, C3DFormatError, C3DLayout, read_layout
 from mocap_core.io.files import atomic_write, file_sha256
 from mocap_core.markerset import MarkerSet, canonical_label, infer_marker_set, is_unlabelled
 from mocap_core.take import Take
@@ -21,42 +23,20 @@ _UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "dm": 100.0, "in": 25.4}
 READ_MEMORY_HEADROOM = 3 * 2**30
 
 
-class C3DError(ValueError):
-    """A C3D file that cannot be used, with the file named in the message."""
-
-
-@contextmanager
-def memory_cap(headroom: int):
-    """Limit the address space to its current size plus ``headroom`` while inside (Linux)."""
+def _layout(path: Path) -> C3DLayout:
     try:
-        import resource
-
-        soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-        with open("/proc/self/statm") as statm:
-            current = int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
-    except (ImportError, OSError, ValueError):
-        yield
-        return
-    cap = current + headroom
-    if hard != resource.RLIM_INFINITY:
-        cap = min(cap, hard)
-    if soft != resource.RLIM_INFINITY and soft <= cap:
-        yield
-        return
-    resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
-    try:
-        yield
-    finally:
-        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
-
-
-def _open(path: Path):
-    import ezc3d
-
-    try:
-        check_c3d(path)
+        return read_layout(path)
     except C3DFormatError as exc:
         raise C3DError(str(exc)) from None
+
+
+def _open(path: Path, layout: C3DLayout | None = None):
+    """ezc3d's reading of the file (or, for a take too long for ezc3d, the parameter section's)."""
+    import ezc3d
+
+    layout = layout or _layout(path)
+    if layout.n_frames > MAX_HEADER_FRAMES:
+        return ezc3d_like(layout)
     try:
         with memory_cap(READ_MEMORY_HEADROOM):
             return ezc3d.c3d(str(path))
@@ -67,6 +47,16 @@ def _open(path: Path):
         elif "format is not standard" in reason:
             reason = "truncated or corrupt parameter section"
         raise C3DError(f"{path}: cannot be read ({reason})") from exc
+
+
+def _point_data(path: Path, c3d, layout: C3DLayout) -> tuple[np.ndarray, np.ndarray]:
+    """(points (4, points, frames) in file units, residuals (points, frames); negative = invalid)."""
+    if isinstance(c3d, dict):  # a long take: read the data block directly
+        xyz, words, _analogs = read_block(path, layout)
+        return np.concatenate([xyz, words[None]], axis=0), words.astype(np.float64)
+    points = np.asarray(c3d["data"]["points"], dtype=np.float64)
+    residuals = np.asarray(c3d["data"]["meta_points"]["residuals"], dtype=np.float64)[0]
+    return points, residuals
 
 
 def _param(c3d, group: str, name: str, default=None):
@@ -98,11 +88,16 @@ def _model_output_labels(c3d) -> set[str]:
 
 def marker_labels(path: str | Path) -> list[str]:
     """Canonical labels of the file's marker points (no model outputs, no unlabelled points)."""
-    c3d = _open(Path(path))
+    return _marker_labels(_open(Path(path)))
+
+
+def _marker_labels(c3d, subject: str | None = None) -> list[str]:
     skip = _model_output_labels(c3d)
     out: list[str] = []
     for raw in point_labels(c3d):
         label = canonical_label(raw)
+        if subject is not None and subject_prefix(raw) not in (subject, ""):
+            continue
         if label not in skip and not is_unlabelled(label) and label not in out:
             out.append(label)
     return out
@@ -120,93 +115,144 @@ def _units_scale(c3d, path: Path) -> float:
     return _UNIT_TO_MM[unit]
 
 
-def _point_positions(c3d) -> np.ndarray:
+def _point_positions(points: np.ndarray, residuals: np.ndarray) -> np.ndarray:
     """(frames, points, 3) positions with NaN where missing."""
-    points = np.asarray(c3d["data"]["points"], dtype=np.float64)[:3]  # (3, points, frames)
-    residuals = np.asarray(c3d["data"]["meta_points"]["residuals"], dtype=np.float64)[0]
-    pos = np.transpose(points, (2, 1, 0)).copy()
-    res = residuals.T
-    missing = np.isnan(pos).any(axis=2) | (res < 0) | np.all(pos == 0.0, axis=2)
+    pos = np.transpose(points[:3], (2, 1, 0)).copy()
+    missing = np.isnan(pos).any(axis=2) | (residuals.T < 0) | np.all(pos == 0.0, axis=2)
     pos[missing] = np.nan
     return pos
 
 
-def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
-    """Read a C3D file; markers are matched by canonical label, never by position.
-
-    With no marker set, every labelled marker point of the file is used.
-    """
-    path = Path(path)
-    c3d = _open(path)
-    n_frames = int(np.asarray(c3d["data"]["points"]).shape[2])
-    labels = [canonical_label(x) for x in point_labels(c3d)]
-    if not labels:
+def _load(path: Path):
+    """(c3d parameters, layout, positions in mm (frames, points, 3)), every check passed."""
+    layout = _layout(path)
+    c3d = _open(path, layout)
+    points, residuals = _point_data(path, c3d, layout)
+    if not point_labels(c3d):
         raise C3DError(f"{path}: has no points")
-    if n_frames == 0:
+    if points.shape[2] == 0:
         raise C3DError(f"{path}: has no frames")
+    check_consistent(path, c3d, layout, points.shape[2])
     rate = float(c3d["header"]["points"]["frame_rate"])
-    if not rate > 0:
+    if not rate > 0 or not np.isfinite(rate):
         raise C3DError(f"{path}: frame rate {rate} is not positive")
-    if marker_set is None:
-        marker_set = MarkerSet(f"{path.stem}-points", tuple(marker_labels(path)))
-    positions = _point_positions(c3d)
-    positions *= _units_scale(c3d, path)
-    out = np.full((n_frames, len(marker_set), 3), np.nan)
-    used: set[int] = set()
-    for column, label in enumerate(marker_set.labels):
-        if label in labels:
-            source = labels.index(label)  # the first of duplicate labels wins
-            out[:, column] = positions[:, source]
-            used.add(source)
-    ignored = tuple(raw for i, raw in enumerate(labels) if i not in used)
+    positions = _point_positions(points, residuals) * _units_scale(c3d, path)
+    check_coordinates(path, positions)
+    return c3d, layout, positions
+
+
+def _take(path: Path, c3d, positions: np.ndarray, marker_set: MarkerSet, subject: str | None, sha: str) -> Take:
+    raw = point_labels(c3d)
+    out = np.full((positions.shape[0], len(marker_set), 3), np.nan)
+    matched = match_points(raw, marker_set, subject)
+    for column, source in matched.items():
+        out[:, column] = positions[:, source]
+    used = set(matched.values())
     return Take(
         positions=out,
         marker_set=marker_set,
-        frame_rate=rate,
+        frame_rate=float(c3d["header"]["points"]["frame_rate"]),
         source_path=str(path),
-        sha256=file_sha256(path),
-        ignored_points=ignored,
+        sha256=sha,
+        ignored_points=tuple(canonical_label(x) for i, x in enumerate(raw) if i not in used),
         first_frame=int(c3d["header"]["points"]["first_frame"]),
     )
 
 
-def write_filled_c3d(source: str | Path, take: Take, target: str | Path) -> None:
+def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
+    """Read a C3D file; markers are matched by canonical label (ignoring case), never by position.
+
+    With no marker set, every labelled marker point of the file is used. A file with the set's
+    markers under two or more subject prefixes is refused (use ``read_takes_by_subject``).
+    """
+    path = Path(path)
+    c3d, _, positions = _load(path)
+    if marker_set is None:
+        marker_set = MarkerSet(f"{path.stem}-points", tuple(_marker_labels(c3d)))
+    subjects = subjects_of(point_labels(c3d), marker_set)
+    if len(subjects) > 1:
+        raise C3DError(
+            f"{path}: holds {len(subjects)} subjects ({', '.join(subjects)}); read each with read_takes_by_subject"
+        )
+    return _take(path, c3d, positions, marker_set, None, file_sha256(path))
+
+
+def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None) -> dict[str, Take]:
+    """One take per subject prefix of the file (``{"Alice": take, "Bob": take}``; ``{"": take}``
+    for a file without prefixes). Write each back with ``write_filled_c3d(..., subject=name)``."""
+    path = Path(path)
+    c3d, _, positions = _load(path)
+    raw = point_labels(c3d)
+    probe = marker_set or MarkerSet("all", tuple(dict.fromkeys(canonical_label(x) for x in raw if x.strip())))
+    subjects = subjects_of(raw, probe) or [""]
+    sha = file_sha256(path)
+    out: dict[str, Take] = {}
+    for subject in subjects:
+        chosen = marker_set or MarkerSet(f"{path.stem}-{subject or 'points'}", tuple(_marker_labels(c3d, subject)))
+        out[subject] = _take(path, c3d, positions, chosen, subject or None, sha)
+    return out
+
+
+def write_filled_c3d(source: str | Path, take: Take, target: str | Path, subject: str | None = None) -> None:
     """Copy ``source`` to ``target`` with the take's marker positions written in.
 
     Same frames, rate, labels and label order; every other point, parameter and analog
     channel is kept. Samples present in ``take`` become valid (residual 0 where they were
-    invalid); samples still missing stay invalid.
+    invalid); samples still missing stay invalid. The header's scale factor and POINT:SCALE
+    are written equal (float data), and no non-finite or absurd coordinate is ever written.
     """
     source, target = Path(source), Path(target)
     if target.resolve() == source.resolve():
         raise C3DError(f"{target}: refusing to write over the input file")
-    c3d = _open(source)
-    labels = [canonical_label(x) for x in point_labels(c3d)]
-    points = np.asarray(c3d["data"]["points"], dtype=np.float64).copy()
-    residuals = np.asarray(c3d["data"]["meta_points"]["residuals"], dtype=np.float64).copy()
+    check_coordinates(source, take.positions, "the filled take has")
+    c3d, layout, _positions = _load(source)
+    raw = point_labels(c3d)
+    subjects = subjects_of(raw, take.marker_set)
+    if subject is None and len(subjects) > 1:
+        raise C3DError(f"{source}: holds {len(subjects)} subjects ({', '.join(subjects)}); name the one to write")
+    points, residuals = _point_data(source, c3d, layout)
+    points, residuals = points.copy(), residuals.copy()
     if points.shape[2] != take.n_frames:
         raise C3DError(f"{source}: has {points.shape[2]} frames, the take has {take.n_frames}")
     scale = _units_scale(c3d, source)
-    for column, label in enumerate(take.labels):
-        if label not in labels:
-            continue
-        index = labels.index(label)
+    for column, index in match_points(raw, take.marker_set, subject).items():
         values = take.positions[:, column]  # (frames, 3), mm
         present = ~np.isnan(values[:, 0])
         points[:3, index, present] = values[present].T / scale
-        was_invalid = present & ((residuals[0, index] < 0) | np.isnan(points[0, index]))
-        residuals[0, index, was_invalid] = 0.0
-        absent = ~present
-        points[:3, index, absent] = np.nan
-        residuals[0, index, absent] = -1.0
+        was_invalid = present & ((residuals[index] < 0) | np.isnan(points[0, index]))
+        residuals[index, was_invalid] = 0.0
+        points[:3, index, ~present] = np.nan
+        residuals[index, ~present] = -1.0
+    if isinstance(c3d, dict):
+        _xyz, _words, analogs = read_block(source, layout)
+        xyz = np.where(residuals[None] < 0, 0.0, points[:3])
+        atomic_write(target, lambda tmp: write_long(source, layout, xyz, residuals, analogs, tmp))
+        return
     c3d["data"]["points"] = points
-    c3d["data"]["meta_points"]["residuals"] = residuals
+    c3d["data"]["meta_points"]["residuals"] = residuals[None]
     _make_writable(c3d, points.shape[1], np.asarray(c3d["data"]["analogs"]).shape[1])
+    point_scale = -abs(float(layout.scale)) if layout.points else -1.0
+    _set_point_scale(c3d, point_scale)
     try:
-        atomic_write(target, lambda tmp: c3d.write(str(tmp)))
+        atomic_write(target, lambda tmp: (c3d.write(str(tmp)), _patch_header_scale(tmp, point_scale)))
     except (RuntimeError, ValueError, TypeError) as exc:
         reason = str(exc).splitlines()[0].strip() if str(exc) else type(exc).__name__
         raise C3DError(f"{source}: the filled take cannot be written as C3D ({reason})") from exc
+
+
+def _set_point_scale(c3d, value: float) -> None:
+    params = c3d["parameters"]["POINT"]
+    if "SCALE" in params:
+        params["SCALE"]["value"] = np.array([value])
+    else:
+        c3d.add_parameter("POINT", "SCALE", [value])
+
+
+def _patch_header_scale(path, value: float) -> None:
+    """ezc3d writes -1.0 as the header's scale factor whatever POINT:SCALE says (floats, Intel)."""
+    with open(path, "r+b") as handle:
+        handle.seek(12)
+        handle.write(struct.pack("<f", value))
 
 
 def _make_writable(c3d, n_points: int, n_analogs: int) -> None:

@@ -1,0 +1,166 @@
+"""Read and write untrusted C3D files in a child process, so a crash costs only that file.
+
+ezc3d is C++: a damaged file can crash the interpreter (SIGSEGV) or ask for more memory than the
+machine has, which would kill a whole batch. ``read_take_isolated`` and ``write_filled_c3d_isolated``
+run the real ``read_take`` / ``write_filled_c3d`` in a child with a time limit and an address-space
+cap; a crash, a kill by timeout or a memory error becomes one ``C3DError("<path>: <reason>")``.
+
+Children come from a forkserver (a small single-threaded process started once, with numpy, ezc3d
+and this package already imported), which is safe to use from threads (Prefect's thread pool),
+unlike a plain ``fork`` of a threaded process, and costs a few milliseconds per file instead of the
+several hundred of a fresh ``spawn``. Where forkserver is missing (not POSIX) spawn is used.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+from mocap_core.io.c3d import C3DError, read_take, read_takes_by_subject, write_filled_c3d
+from mocap_core.markerset import MarkerSet
+from mocap_core.take import Take
+
+DEFAULT_TIMEOUT_S = 120.0
+# The child may grow its address space by this much beyond what it has after start-up.
+DEFAULT_MEMORY_CAP = 4 * 2**30
+_FUNCTIONS = {"read_take": read_take, "read_takes_by_subject": read_takes_by_subject, "write": write_filled_c3d}
+_context_lock = threading.Lock()
+_context = None
+
+
+def _get_context():
+    global _context
+    with _context_lock:
+        if _context is None:
+            if "forkserver" in multiprocessing.get_all_start_methods():
+                ctx = multiprocessing.get_context("forkserver")
+                ctx.set_forkserver_preload(["mocap_core.io.isolated"])
+            else:
+                ctx = multiprocessing.get_context("spawn")
+            _context = ctx
+        return _context
+
+
+def _limit_address_space(headroom: int | None) -> None:
+    if not headroom:
+        return
+    try:
+        import resource
+
+        with open("/proc/self/statm") as statm:
+            current = int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        _soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+        cap = current + headroom if hard == resource.RLIM_INFINITY else min(current + headroom, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    except (ImportError, OSError, ValueError):
+        pass
+
+
+def _child(conn, name: str, args: tuple, cwd: str, headroom: int | None) -> None:
+    try:
+        os.chdir(cwd)  # the forkserver's working directory is the one it started in
+        _limit_address_space(headroom)
+        result = ("ok", _FUNCTIONS[name](*args))
+    except MemoryError:
+        result = ("memory", None)
+    except BaseException as exc:
+        result = ("error", exc)
+    try:
+        conn.send(result)
+    except MemoryError:
+        conn.send(("memory", None))
+    except Exception as exc:  # an unpicklable exception or result
+        conn.send(("error", C3DError(f"{args[0]}: {type(exc).__name__}: {exc}".splitlines()[0])))
+    finally:
+        conn.close()
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def run_isolated(name: str, args: tuple, path: str | Path, timeout_s: float, memory_cap: int | None, verb: str):
+    """Run ``_FUNCTIONS[name](*args)`` in a child; any way the child can fail becomes a C3DError."""
+    ctx = _get_context()
+    receiver, sender = ctx.Pipe(duplex=False)
+    process = ctx.Process(target=_child, args=(sender, name, args, os.getcwd(), memory_cap), daemon=True)
+    try:
+        process.start()
+        sender.close()
+        deadline = time.monotonic() + timeout_s
+        message = None
+        if receiver.poll(max(deadline - time.monotonic(), 0.0)):
+            try:
+                message = receiver.recv()
+            except (EOFError, OSError):
+                message = None
+        else:
+            process.kill()
+            process.join()
+            raise C3DError(f"{path}: the C3D {verb} took longer than {timeout_s:g} s and was stopped")
+        process.join(max(deadline - time.monotonic(), 1.0))
+        if process.exitcode is None:
+            process.kill()
+            process.join()
+    finally:
+        receiver.close()
+        if process.is_alive():
+            process.kill()
+            process.join()
+    if message is None:
+        code = process.exitcode
+        if code is not None and code < 0:
+            number = -code
+            if number == signal.SIGKILL:
+                raise C3DError(f"{path}: the C3D {verb} was killed ({_signal_name(number)}), probably out of memory")
+            name = _signal_name(number)
+            raise C3DError(f"{path}: the C3D {verb} crashed (signal {number}, {name}): the file is damaged")
+        raise C3DError(f"{path}: the C3D {verb} exited without an answer (exit code {code})")
+    kind, value = message
+    if kind == "memory":
+        limit = f"{memory_cap / 2**30:.3g} GiB" if memory_cap else "the memory limit"
+        raise C3DError(f"{path}: the C3D {verb} needs more memory than the {limit} allowed for one file")
+    if kind == "error":
+        raise value
+    return value
+
+
+def read_take_isolated(
+    path: str | Path,
+    marker_set: MarkerSet | None = None,
+    *,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+    memory_cap: int | None = DEFAULT_MEMORY_CAP,
+) -> Take:
+    """``read_take`` in a child process: same result, but a crash only costs this file."""
+    return run_isolated("read_take", (path, marker_set), path, timeout_s, memory_cap, "reader")
+
+
+def read_takes_by_subject_isolated(
+    path: str | Path,
+    marker_set: MarkerSet | None = None,
+    *,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+    memory_cap: int | None = DEFAULT_MEMORY_CAP,
+) -> dict[str, Take]:
+    """``read_takes_by_subject`` in a child process."""
+    return run_isolated("read_takes_by_subject", (path, marker_set), path, timeout_s, memory_cap, "reader")
+
+
+def write_filled_c3d_isolated(
+    source: str | Path,
+    take: Take,
+    target: str | Path,
+    *,
+    timeout_s: float = DEFAULT_TIMEOUT_S,
+    memory_cap: int | None = DEFAULT_MEMORY_CAP,
+) -> None:
+    """``write_filled_c3d`` in a child process (it re-reads ``source``, which may be damaged)."""
+    run_isolated("write", (source, take, target), source, timeout_s, memory_cap, "writer")
