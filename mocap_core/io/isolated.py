@@ -18,6 +18,7 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from mocap_core.io.c3d import C3DError, read_take, read_takes_by_subject, write_filled_c3d
@@ -27,7 +28,6 @@ from mocap_core.take import Take
 DEFAULT_TIMEOUT_S = 120.0
 # The child may grow its address space by this much beyond what it has after start-up.
 DEFAULT_MEMORY_CAP = 4 * 2**30
-_FUNCTIONS = {"read_take": read_take, "read_takes_by_subject": read_takes_by_subject, "write": write_filled_c3d}
 _context_lock = threading.Lock()
 _context = None
 
@@ -38,7 +38,8 @@ def _get_context():
         if _context is None:
             if "forkserver" in multiprocessing.get_all_start_methods():
                 ctx = multiprocessing.get_context("forkserver")
-                ctx.set_forkserver_preload(["mocap_core.io.isolated"])
+                # "__main__" first, as multiprocessing does by default: children then skip re-running it.
+                ctx.set_forkserver_preload(["__main__", "ezc3d", "mocap_core.io.isolated"])
             else:
                 ctx = multiprocessing.get_context("spawn")
             _context = ctx
@@ -60,11 +61,11 @@ def _limit_address_space(headroom: int | None) -> None:
         pass
 
 
-def _child(conn, name: str, args: tuple, cwd: str, headroom: int | None) -> None:
+def _child(conn, function: Callable, args: tuple, cwd: str, headroom: int | None) -> None:
     try:
         os.chdir(cwd)  # the forkserver's working directory is the one it started in
         _limit_address_space(headroom)
-        result = ("ok", _FUNCTIONS[name](*args))
+        result = ("ok", function(*args))
     except MemoryError:
         result = ("memory", None)
     except BaseException as exc:
@@ -86,11 +87,14 @@ def _signal_name(number: int) -> str:
         return f"signal {number}"
 
 
-def run_isolated(name: str, args: tuple, path: str | Path, timeout_s: float, memory_cap: int | None, verb: str):
-    """Run ``_FUNCTIONS[name](*args)`` in a child; any way the child can fail becomes a C3DError."""
+def run_isolated(
+    function: Callable, args: tuple, path: str | Path, timeout_s: float, memory_cap: int | None, verb: str = "reader"
+):
+    """Run ``function(*args)`` in a child (``function`` must be importable by name); any way the
+    child can fail (crash, timeout, memory) becomes a C3DError naming ``path``."""
     ctx = _get_context()
     receiver, sender = ctx.Pipe(duplex=False)
-    process = ctx.Process(target=_child, args=(sender, name, args, os.getcwd(), memory_cap), daemon=True)
+    process = ctx.Process(target=_child, args=(sender, function, args, os.getcwd(), memory_cap), daemon=True)
     try:
         process.start()
         sender.close()
@@ -140,7 +144,7 @@ def read_take_isolated(
     memory_cap: int | None = DEFAULT_MEMORY_CAP,
 ) -> Take:
     """``read_take`` in a child process: same result, but a crash only costs this file."""
-    return run_isolated("read_take", (path, marker_set), path, timeout_s, memory_cap, "reader")
+    return run_isolated(read_take, (path, marker_set), path, timeout_s, memory_cap, "reader")
 
 
 def read_takes_by_subject_isolated(
@@ -151,7 +155,7 @@ def read_takes_by_subject_isolated(
     memory_cap: int | None = DEFAULT_MEMORY_CAP,
 ) -> dict[str, Take]:
     """``read_takes_by_subject`` in a child process."""
-    return run_isolated("read_takes_by_subject", (path, marker_set), path, timeout_s, memory_cap, "reader")
+    return run_isolated(read_takes_by_subject, (path, marker_set), path, timeout_s, memory_cap, "reader")
 
 
 def write_filled_c3d_isolated(
@@ -163,4 +167,4 @@ def write_filled_c3d_isolated(
     memory_cap: int | None = DEFAULT_MEMORY_CAP,
 ) -> None:
     """``write_filled_c3d`` in a child process (it re-reads ``source``, which may be damaged)."""
-    run_isolated("write", (source, take, target), source, timeout_s, memory_cap, "writer")
+    run_isolated(write_filled_c3d, (source, take, target), source, timeout_s, memory_cap, "writer")

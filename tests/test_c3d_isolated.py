@@ -1,0 +1,97 @@
+"""Untrusted files are read and written in a child process: a crash, a hang or a memory blow-up
+costs that file (one C3DError naming it), never the batch."""
+
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import ezc3d
+import numpy as np
+import pytest
+
+from mocap_core import CMU41, C3DError, read_take
+from mocap_core.io.isolated import (
+    read_take_isolated,
+    read_takes_by_subject_isolated,
+    run_isolated,
+    write_filled_c3d_isolated,
+)
+from tests.conftest import CMU41_DIR, SAMPLES
+
+GOOD = SAMPLES / "85_02.c3d"
+
+
+@pytest.fixture
+def crashing_copy(tmp_path):
+    """02_01 with ANALOG:GAIN's dimension count (byte 3959) changed from 1 to 236: ezc3d SIGSEGVs."""
+    source = CMU41_DIR / "02_01.c3d"
+    if not source.exists():
+        pytest.skip("../shared/data/cmu41 is not present")
+    data = bytearray(source.read_bytes())
+    assert data[3959] == 0x01
+    data[3959] = 0xEC
+    path = tmp_path / "gain_dims.c3d"
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_the_precheck_refuses_the_crashing_file_before_ezc3d(crashing_copy):
+    with pytest.raises(C3DError, match=r"gain_dims\.c3d: corrupt parameter section \(parameter GAIN has 236 dim"):
+        read_take(crashing_copy, CMU41)
+    with pytest.raises(C3DError, match=r"gain_dims\.c3d: corrupt parameter section"):
+        read_take_isolated(crashing_copy, CMU41)
+
+
+def test_a_real_ezc3d_segfault_costs_only_that_file(crashing_copy):
+    # ezc3d itself, without the pre-check, really crashes on this file: in a child it is one error.
+    with pytest.raises(C3DError, match=r"gain_dims\.c3d: the C3D reader crashed \(signal 11, SIGSEGV\)") as info:
+        run_isolated(ezc3d.c3d, (str(crashing_copy),), crashing_copy, 60, None)
+    assert "\n" not in str(info.value)
+    np.testing.assert_array_equal(read_take_isolated(GOOD, CMU41).positions, read_take(GOOD, CMU41).positions)
+
+
+def test_a_hang_is_stopped_at_the_time_limit(tmp_path):
+    start = time.monotonic()
+    with pytest.raises(C3DError, match=r"slow\.c3d: the C3D reader took longer than 0\.5 s and was stopped"):
+        run_isolated(time.sleep, (30,), tmp_path / "slow.c3d", 0.5, None)
+    assert time.monotonic() - start < 10
+
+
+def test_a_memory_blow_up_is_one_error(tmp_path):
+    with pytest.raises(C3DError, match=r"big\.c3d: the C3D reader needs more memory than the 0\.25 GiB"):
+        run_isolated(bytearray, (2 * 2**30,), tmp_path / "big.c3d", 60, 2**28)
+
+
+def test_ordinary_errors_come_back_unchanged(tmp_path):
+    empty = tmp_path / "empty.c3d"
+    empty.write_bytes(b"")
+    with pytest.raises(C3DError, match=r"empty\.c3d: file is empty"):
+        read_take_isolated(empty, CMU41)
+
+
+def test_isolated_read_and_write_match_the_plain_ones_from_threads(tmp_path, crashing_copy):
+    files = sorted(SAMPLES.glob("*.c3d"))
+
+    def job(path):
+        try:
+            return read_take_isolated(path, CMU41, timeout_s=120)
+        except C3DError as exc:
+            return exc
+
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        results = list(pool.map(job, [*files, crashing_copy]))
+    assert isinstance(results[-1], C3DError)
+    for path, take in zip(files, results[:-1], strict=True):
+        plain = read_take(path, CMU41)
+        np.testing.assert_array_equal(take.positions, plain.positions)
+        assert take.sha256 == plain.sha256 and take.first_frame == plain.first_frame
+    target = tmp_path / "out.c3d"
+    write_filled_c3d_isolated(GOOD, results[files.index(GOOD)], target)
+    np.testing.assert_allclose(read_take(target, CMU41).positions, read_take(GOOD, CMU41).positions, atol=1e-3)
+    assert list(read_takes_by_subject_isolated(GOOD, CMU41)) == ["Male"]
+
+
+def test_isolated_write_refuses_a_damaged_source(tmp_path, crashing_copy):
+    take = read_take(GOOD, CMU41)
+    with pytest.raises(C3DError, match=r"gain_dims\.c3d"):
+        write_filled_c3d_isolated(crashing_copy, take, tmp_path / "out.c3d")
+    assert not (tmp_path / "out.c3d").exists()
