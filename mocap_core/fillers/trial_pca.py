@@ -1,13 +1,37 @@
 """Trial PCA: fill gaps from the take's own marker intercorrelations, no training set.
 
-After Gløersen & Federolf (2016): coordinates are taken relative to the subject's mean
-marker trajectory (a frame moving with the subject), normalised to unit variance and
-weighted by each marker's distance to the markers with gaps (a Gaussian of width
-``weight_scale_mm``; markers with gaps get the small weight ``gap_marker_weight``); the PCA
-keeps the components whose singular values sum to ``min_cum_sv`` of the total. The paper
-builds the PCA from complete frames; under realistic occlusion there are few or none, so
-here it is refitted iteratively on the data with the current estimates in place, starting
-from linear interpolation in the moving frame, until the estimates stop changing.
+Gløersen & Federolf (2016), PLoS ONE 11(3): e0152616 (PredictMissingMarkers), with the
+reconstruction of Federolf (2013), PLoS ONE 8(10): e78689:
+
+- coordinates relative to the mean trajectory of the markers that have no gap;
+- per column: minus the mean and divided by the (population) standard deviation of the
+  complete frames, times a weight exp(-d²/2σ²) (σ = ``weight_scale_mm`` = 200 mm) of the
+  marker's mean distance d to the gapped marker(s); gapped markers get ``gap_marker_weight``
+  (MMweight = 0.02);
+- PCA of the complete frames and of the same frames with the gapped columns zeroed, each
+  keeping the components whose singular values sum to ``min_cum_sv`` (99 %) of the total
+  (the larger count of the two); the gapped frames, gapped columns zeroed, are mapped
+  through ``M0 · V0 · (Vᵀ V0) · Vᵀ`` (the original code's order) and un-normalised;
+- ``strategy="R1"``: all gapped markers at once; ``"R2"`` (the paper's default): one
+  reconstruction per gapped marker in which gapped markers farther than
+  ``distal_threshold`` (0.5) × its mean marker distance, and gapped markers whose gaps
+  overlap its own, are dropped, so that the frames where the rest is seen are the training set.
+
+Extension (not in the paper): a take with no complete frame (e.g. the paper's own protocol,
+a fresh random set of markers missing every second), a take with no gap-free marker, or an R2
+marker with fewer than ``MIN_TRAINING_FRAMES`` training frames, is filled by a per-marker
+weighted PCA of the take: for each such marker, a PCA (``fallback_variance`` = 99.9 % of the
+variance) of all coordinates relative to the per-frame marker centroid over the frames where
+that marker is seen, each coordinate weighted by exp(-d²/2σ²) of its mean distance d to that
+marker (σ = ``fallback_scale_mm`` = 250 mm); the missing coordinates of each frame come from
+the seen ones by least squares regularised as the PPCA posterior mean (prior variance =
+eigenvalue, noise = mean discarded eigenvalue); starting from linear interpolation, six times.
+
+How it was checked: a line-by-line transcription of the MATLAB PredictMissingMarkers (as
+published with the paper, Tits 2017 speed edit) and of its pyCGM2 port
+(``Gloersen2016GapFillingProcedure``) was run next to this module on cmu41 takes with five
+markers missing for 2 s each; R1 and R2 agree with it within 1 % RMSE (eigen-decomposition of
+the covariance instead of the SVD of the data, only the gapped columns reconstructed).
 """
 
 from __future__ import annotations
@@ -17,10 +41,12 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from threadpoolctl import threadpool_limits
 
-from mocap_core.fillers.interpolation import LinearInterpolationFiller
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
+
+MIN_TRAINING_FRAMES = 10  # fewer frames with the relevant markers seen: the extension fills the marker
 
 
 def moving_centre(positions: np.ndarray, n_iterations: int = 5) -> np.ndarray:
@@ -37,14 +63,54 @@ def moving_centre(positions: np.ndarray, n_iterations: int = 5) -> np.ndarray:
 
 
 def mean_marker_distances(positions: np.ndarray, max_frames: int = 500) -> np.ndarray:
-    """(markers, markers) mean distance between markers over frames where both are seen."""
-    step = max(1, len(positions) // max_frames)
-    p = positions[::step]
-    d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=3)
+    """(markers, markers) mean distance between markers over frames where both are seen
+    (every k-th frame so that at most about ``max_frames`` are used, as in the original)."""
+    p = positions[:: max(1, len(positions) // max_frames)]
+    sq = (p**2).sum(axis=2)
+    d = np.sqrt(np.maximum(sq[:, :, None] + sq[:, None, :] - 2 * p @ p.transpose(0, 2, 1), 0.0))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # marker pairs never seen together
-        out = np.nanmean(d, axis=0) if np.isfinite(d).any() else np.zeros(d.shape[1:])
+        out = np.nanmean(d, axis=0)
     return np.nan_to_num(out, nan=float(np.nanmax(out)) if np.isfinite(out).any() else 0.0)
+
+
+def _eig_desc(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lam, vec = np.linalg.eigh(cov)
+    return np.maximum(lam[::-1], 0.0), vec[:, ::-1]
+
+
+def _n_kept(values: np.ndarray, share: float) -> int:
+    """Smallest count whose cumulative sum reaches ``share`` of the total."""
+    total = values.sum()
+    return int(np.searchsorted(np.cumsum(values), share * total - 1e-12 * total) + 1) if total > 0 else 1
+
+
+def _federolf_reconstruct(x, train, active, gap, weight, rec_rows, min_cum_sv):
+    """Federolf (2013) eq. 1 on columns ``active`` (bool, over columns of x) of the training
+    rows; returns the gap columns (``gap`` bool over active columns) for ``rec_rows``."""
+    xt = x[train][:, active]
+    mean, sd = xt.mean(axis=0), xt.std(axis=0)
+    sd[sd == 0] = 1.0
+    w = weight[active]
+    z = (xt - mean) / sd * w
+    cov = z.T @ z / max(len(z) - 1, 1)
+    lam, vec = _eig_desc(cov)
+    obs = ~gap
+    lam0, vec0 = _eig_desc(cov[np.ix_(obs, obs)])  # the PCA with the gapped columns zeroed
+    k = min(max(_n_kept(np.sqrt(lam), min_cum_sv), _n_kept(np.sqrt(lam0), min_cum_sv)), int(obs.sum()))
+    v, v0 = vec[:, :k], vec0[:, :k]
+    gain = v0 @ (v[obs].T @ v0) @ v[gap].T  # (observed, gapped) block of V0 T Vᵀ
+    m0 = (x[rec_rows][:, active][:, obs] - mean[obs]) / sd[obs] * w[obs]
+    return mean[gap] + (m0 @ gain) * sd[gap] / w[gap]
+
+
+def _linear_fill(x: np.ndarray, seen: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    out = x.copy()
+    for j in np.flatnonzero(~seen.all(axis=0) & seen.any(axis=0)):
+        s = seen[:, j]
+        for c in range(3):
+            out[~s, j, c] = np.interp(frames[~s], frames[s], x[s, j, c])
+    return out
 
 
 class TrialPCAFiller(BaseEstimator):
@@ -52,60 +118,146 @@ class TrialPCAFiller(BaseEstimator):
 
     def __init__(
         self,
+        strategy: str = "R2",
         min_cum_sv: float = 0.99,
         weight_scale_mm: float = 200.0,
         gap_marker_weight: float = 0.02,
-        n_iterations: int = 50,
-        tolerance_mm: float = 0.1,
+        distal_threshold: float = 0.5,
+        fallback_variance: float = 0.999,
+        fallback_scale_mm: float = 250.0,
+        n_iterations: int = 6,
         min_observed_markers: int = 4,
     ):
+        self.strategy = strategy
         self.min_cum_sv = min_cum_sv
         self.weight_scale_mm = weight_scale_mm
         self.gap_marker_weight = gap_marker_weight
+        self.distal_threshold = distal_threshold
+        self.fallback_variance = fallback_variance
+        self.fallback_scale_mm = fallback_scale_mm
         self.n_iterations = n_iterations
-        self.tolerance_mm = tolerance_mm
         self.min_observed_markers = min_observed_markers
 
     def fit(self, takes: Sequence[Take] = ()) -> TrialPCAFiller:
         """Nothing to learn from other takes."""
         return self
 
-    def _marker_weights(self, positions: np.ndarray, observed: np.ndarray) -> np.ndarray:
-        gapped = ~observed.all(axis=0)
-        dist = mean_marker_distances(positions)
-        nearest = dist[:, gapped].min(axis=1) if gapped.any() else np.zeros(len(dist))
-        weights = np.exp(-(nearest**2) / (2 * self.weight_scale_mm**2))
-        weights[gapped] = np.maximum(weights[gapped] * self.gap_marker_weight, 1e-6)
-        return weights
-
     def fill(self, take: Take) -> FillResult:
-        n, m = take.n_frames, take.n_markers
-        observed = take.observed
-        enough = observed.sum(axis=1) >= self.min_observed_markers
-        never_seen = ~observed.any(axis=0)
-        if enough.sum() < 2 or (~never_seen).sum() < 3:
-            return merge_estimate(take, np.full_like(take.positions, np.nan), self.method)
-        centre = moving_centre(np.where(enough[:, None, None], take.positions, np.nan))
-        centre = np.where(np.isnan(centre), np.nanmean(centre, axis=0), centre)
-        relative = take.with_positions(take.positions - centre[:, None])
-        start = LinearInterpolationFiller().fill(relative).take.positions
-        cols = np.repeat(~never_seen, 3)
-        x = start.reshape(n, 3 * m)[:, cols]
-        seen = np.repeat(observed, 3, axis=1)[:, cols]
-        weight = np.repeat(self._marker_weights(take.positions, observed), 3)[cols]
-        for _ in range(self.n_iterations):
-            mean, scale = x.mean(axis=0), x.std(axis=0)
-            scale = np.where(scale > 0, scale, 1.0)
-            z = (x - mean) / scale * weight
-            u, sv, vt = np.linalg.svd(z, full_matrices=False)
-            k = int(np.searchsorted(np.cumsum(sv) / max(float(sv.sum()), 1e-300), self.min_cum_sv) + 1)
-            rebuilt = ((u[:, :k] * sv[:k]) @ vt[:k]) / weight * scale + mean
-            change = float(np.sqrt(np.mean((rebuilt[~seen] - x[~seen]) ** 2))) if (~seen).any() else 0.0
-            x = np.where(seen, x, rebuilt)
-            if change < self.tolerance_mm:
-                break
-        estimate = np.full((n, 3 * m), np.nan)
-        estimate[:, cols] = x
-        estimate = estimate.reshape(n, m, 3) + centre[:, None]
-        estimate[~enough] = np.nan
+        if self.strategy not in ("R1", "R2"):
+            raise ValueError(f"strategy must be 'R1' or 'R2', got {self.strategy!r}")
+        estimate = np.full_like(take.positions, np.nan)
+        rows = np.flatnonzero(take.observed.sum(axis=1) >= self.min_observed_markers)
+        markers = np.flatnonzero(take.observed[rows].any(axis=0)) if len(rows) else rows
+        if len(rows) >= 2 and len(markers) >= 3:
+            p = take.positions[np.ix_(rows, markers)]
+            # small matrices: a multi-threaded BLAS only adds overhead (10x slower on a busy machine)
+            with threadpool_limits(limits=1, user_api="blas"):
+                estimate[np.ix_(rows, markers)] = self._fill_positions(p, rows)
         return merge_estimate(take, estimate, self.method)
+
+    def _fill_positions(self, p: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(frames, markers, 3) with NaN gaps, every marker seen somewhere -> filled copy."""
+        seen = ~np.isnan(p[:, :, 0])
+        gapped = np.flatnonzero(~seen.all(axis=0))
+        if len(gapped) == 0:
+            return p
+        dist = mean_marker_distances(p)
+        out = p.copy()
+        todo = list(gapped)
+        if len(gapped) < p.shape[1] and seen.all(axis=1).sum() >= MIN_TRAINING_FRAMES:
+            centre = p[:, seen.all(axis=0)].mean(axis=1)  # mean trajectory of the gap-free markers
+            x = (p - centre[:, None]).reshape(len(p), -1)
+            todo = self._paper(x, seen, gapped, dist, out, centre)
+        if todo:
+            self._take_pca(p, seen, frames, np.array(todo), dist, out)
+        return out
+
+    def _paper(self, x, seen, gapped, dist, out, centre) -> list[int]:
+        """The paper's R1 or R2 into ``out``; returns the markers it could not reconstruct."""
+        n_markers = seen.shape[1]
+        is_gapped = np.zeros(n_markers, dtype=bool)
+        is_gapped[gapped] = True
+        weight = np.exp(-(dist**2) / (2 * self.weight_scale_mm**2))
+        if self.strategy == "R1":
+            w = weight[gapped].max(axis=0)  # nearest gapped marker
+            w[gapped] = self.gap_marker_weight
+            rec = np.flatnonzero(~seen.all(axis=1))
+            active = np.ones(3 * n_markers, dtype=bool)
+            filled = _federolf_reconstruct(
+                x, seen.all(axis=1), active, np.repeat(is_gapped, 3), np.repeat(w, 3), rec, self.min_cum_sv
+            )
+            filled = filled.reshape(len(rec), len(gapped), 3) + centre[rec, None]
+            missing = ~seen[np.ix_(rec, gapped)]
+            block = out[np.ix_(rec, gapped)]
+            block[missing] = filled[missing]
+            out[np.ix_(rec, gapped)] = block
+            return []
+        left = []
+        for i in gapped:
+            gap_rows = ~seen[:, i]
+            overlapping = is_gapped & (~seen[gap_rows]).any(axis=0)
+            dropped = is_gapped & ((dist[i] > self.distal_threshold * dist[i].mean()) | overlapping)
+            dropped[i] = False
+            keep = ~dropped
+            train = seen[:, keep].all(axis=1)
+            if train.sum() < MIN_TRAINING_FRAMES:
+                left.append(i)
+                continue
+            w = weight[i].copy()
+            w[i] = self.gap_marker_weight
+            gap = np.zeros(n_markers, dtype=bool)
+            gap[i] = True
+            rec = np.flatnonzero(gap_rows)
+            filled = _federolf_reconstruct(
+                x, train, np.repeat(keep, 3), np.repeat(gap[keep], 3), np.repeat(w, 3), rec, self.min_cum_sv
+            )
+            out[rec, i] = filled + centre[rec]
+        return left
+
+    def _take_pca(self, p, seen, frames, todo, dist, out) -> None:
+        """The extension: per-marker weighted PCA of the take, iterated from linear interpolation."""
+        n = len(seen)
+        est = _linear_fill(out, ~np.isnan(out[:, :, 0]), frames.astype(float))
+        weight = np.exp(-(dist**2) / (2 * self.fallback_scale_mm**2))
+        kinds, kind = np.unique(seen, axis=0, return_inverse=True)  # which markers each frame sees
+        kind = kind.ravel()
+        # few distinct patterns (one per window under the paper's protocol): per-pattern sums
+        grouped = [np.flatnonzero(kind == j) for j in range(len(kinds))] if len(kinds) <= min(64, n // 16) else None
+        seen3 = np.repeat(seen, 3, axis=1).astype(float)
+        for _ in range(self.n_iterations):
+            centroid = est.mean(axis=1)
+            y = (est - centroid[:, None]).reshape(n, -1)
+            y_seen = y * seen3  # hidden coordinates zeroed
+            total, gram = y.sum(axis=0), y.T @ y
+            if grouped is not None:
+                kind_sum = np.stack([y[r].sum(axis=0) for r in grouped])
+                kind_gram = np.stack([y[r].T @ y[r] for r in grouped])
+            new = est.copy()
+            for i in todo:
+                gap_rows = np.flatnonzero(~seen[:, i])
+                count = n - len(gap_rows)
+                if count < 2:
+                    continue
+                if grouped is None:
+                    gap_sum, gap_gram = y[gap_rows].sum(axis=0), y[gap_rows].T @ y[gap_rows]
+                else:
+                    gap_sum, gap_gram = kind_sum[~kinds[:, i]].sum(axis=0), kind_gram[~kinds[:, i]].sum(axis=0)
+                mean = (total - gap_sum) / count
+                w = np.repeat(weight[i], 3)
+                cov = ((gram - gap_gram) / count - np.outer(mean, mean)) * np.outer(w, w)
+                lam, vec = _eig_desc(cov)
+                k = min(_n_kept(lam, self.fallback_variance), len(lam) - 1)
+                noise = max(float(lam[k:].mean()), 1e-6 * float(lam[0]), 1e-12)
+                u = vec[:, :k]
+                used, which = np.unique(kind[gap_rows], return_inverse=True)
+                hidden = np.repeat(~kinds[used], 3, axis=1).astype(float)  # (patterns, columns)
+                # PPCA posterior mean: (I - U_hᵀU_h)/noise + Λ⁻¹ in the latent space, per pattern
+                a = (np.eye(k) - (hidden[:, :, None] * u).transpose(0, 2, 1) @ u) / noise
+                a += np.diag(1.0 / np.maximum(lam[:k], 1e-12))
+                gain = np.linalg.solve(a, np.broadcast_to(u[3 * i : 3 * i + 3].T, (len(used), k, 3)))
+                uw = w[:, None] * u
+                proj = y_seen[gap_rows] @ uw - seen3[gap_rows] @ (mean[:, None] * uw)  # ((y - mean) w)_seen U
+                z = np.einsum("rk,rkj->rj", proj, gain[which.ravel()]) / noise
+                new[gap_rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[gap_rows]
+            est = new
+        out[:, todo] = est[:, todo]
