@@ -126,13 +126,15 @@ def _point_positions(points: np.ndarray, residuals: np.ndarray) -> np.ndarray:
 def _load(path: Path):
     """(c3d parameters, layout, positions in mm (frames, points, 3)), every check passed."""
     layout = _layout(path)
+    check_consistent(path, layout)
     c3d = _open(path, layout)
     points, residuals = _point_data(path, c3d, layout)
     if not point_labels(c3d):
         raise C3DError(f"{path}: has no points")
     if points.shape[2] == 0:
         raise C3DError(f"{path}: has no frames")
-    check_consistent(path, c3d, layout, points.shape[2])
+    if points.shape[2] != layout.n_frames:
+        raise C3DError(f"{path}: {points.shape[2]} frames could be read, the header declares {layout.n_frames}")
     rate = float(c3d["header"]["points"]["frame_rate"])
     if not rate > 0 or not np.isfinite(rate):
         raise C3DError(f"{path}: frame rate {rate} is not positive")

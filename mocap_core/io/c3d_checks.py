@@ -43,10 +43,8 @@ def memory_cap(headroom: int):
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
-def check_consistent(path: Path, c3d, layout: C3DLayout, n_frames: int) -> None:
-    """Refuse files whose header and parameters disagree about the data (see the issue list)."""
-    if n_frames != layout.n_frames:
-        raise C3DError(f"{path}: {n_frames} frames could be read, the header declares {layout.n_frames}")
+def check_consistent(path: Path, layout: C3DLayout) -> None:
+    """Refuse files whose header and parameters disagree about the data (before ezc3d reads it)."""
     frames = layout.param("POINT", "FRAMES")
     if layout.header_last < MAX_HEADER_FRAMES and frames is not None and len(frames):
         declared = int(frames[0]) if frames.dtype.kind == "f" else int(np.uint16(frames[0]))
