@@ -49,14 +49,15 @@ def _open(path: Path, layout: C3DLayout | None = None):
         raise C3DError(f"{path}: cannot be read ({reason})") from exc
 
 
-def _point_data(path: Path, c3d, layout: C3DLayout) -> tuple[np.ndarray, np.ndarray]:
-    """(points (4, points, frames) in file units, residuals (points, frames); negative = invalid)."""
+def _point_data(path: Path, c3d, layout: C3DLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """(xyz (3, points, frames) in file units, residuals (points, frames), negative = invalid;
+    the analog block as stored for a long take read directly, else None)."""
     if isinstance(c3d, dict):  # a long take: read the data block directly
-        xyz, words, _analogs = read_block(path, layout)
-        return np.concatenate([xyz, words[None]], axis=0), words.astype(np.float64)
+        xyz, words, analogs = read_block(path, layout)
+        return xyz, words.astype(np.float64), analogs
     points = np.asarray(c3d["data"]["points"], dtype=np.float64)
     residuals = np.asarray(c3d["data"]["meta_points"]["residuals"], dtype=np.float64)[0]
-    return points, residuals
+    return points[:3], residuals, None
 
 
 def _param(c3d, group: str, name: str, default=None):
@@ -115,40 +116,41 @@ def _units_scale(c3d, path: Path) -> float:
     return _UNIT_TO_MM[unit]
 
 
-def _point_positions(points: np.ndarray, residuals: np.ndarray) -> np.ndarray:
+def _point_positions(xyz: np.ndarray, residuals: np.ndarray) -> np.ndarray:
     """(frames, points, 3) positions with NaN where missing."""
-    pos = np.transpose(points[:3], (2, 1, 0)).copy()
+    pos = np.transpose(xyz, (2, 1, 0)).copy()
     missing = np.isnan(pos).any(axis=2) | (residuals.T < 0) | np.all(pos == 0.0, axis=2)
     pos[missing] = np.nan
     return pos
 
 
 def _load(path: Path):
-    """(c3d parameters, layout, positions in mm (frames, points, 3)), every check passed."""
+    """(c3d parameters, layout, positions in mm (frames, points, 3), ``_point_data``), every check passed."""
     layout = _layout(path)
     check_consistent(path, layout)
     c3d = _open(path, layout)
-    points, residuals = _point_data(path, c3d, layout)
+    data = xyz, residuals, _analogs = _point_data(path, c3d, layout)
     if not point_labels(c3d):
         raise C3DError(f"{path}: has no points")
-    if points.shape[2] == 0:
+    if xyz.shape[2] == 0:
         raise C3DError(f"{path}: has no frames")
-    if points.shape[2] != layout.n_frames:
-        raise C3DError(f"{path}: {points.shape[2]} frames could be read, the header declares {layout.n_frames}")
+    if xyz.shape[2] != layout.n_frames:
+        raise C3DError(f"{path}: {xyz.shape[2]} frames could be read, the header declares {layout.n_frames}")
     rate = float(c3d["header"]["points"]["frame_rate"])
     if not rate > 0 or not np.isfinite(rate):
         raise C3DError(f"{path}: frame rate {rate} is not positive")
-    positions = _point_positions(points, residuals) * _units_scale(c3d, path)
+    positions = _point_positions(xyz, residuals)
+    positions *= _units_scale(c3d, path)
     check_coordinates(path, positions)
-    return c3d, layout, positions
+    return c3d, layout, positions, data
 
 
 def _take(path: Path, c3d, positions: np.ndarray, marker_set: MarkerSet, subject: str | None, sha: str) -> Take:
     raw = point_labels(c3d)
-    out = np.full((positions.shape[0], len(marker_set), 3), np.nan)
     matched = match_points(raw, marker_set, subject)
-    for column, source in matched.items():
-        out[:, column] = positions[:, source]
+    sources = np.array([matched.get(column, 0) for column in range(len(marker_set))], dtype=np.intp)
+    out = positions[:, sources] if positions.shape[1] else np.zeros((positions.shape[0], len(marker_set), 3))
+    out[:, [column for column in range(len(marker_set)) if column not in matched]] = np.nan
     used = set(matched.values())
     return Take(
         positions=out,
@@ -168,7 +170,7 @@ def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     markers under two or more subject prefixes is refused (use ``read_takes_by_subject``).
     """
     path = Path(path)
-    c3d, _, positions = _load(path)
+    c3d, _, positions, _ = _load(path)
     if marker_set is None:
         marker_set = MarkerSet(f"{path.stem}-points", tuple(_marker_labels(c3d)))
     subjects = subjects_of(point_labels(c3d), marker_set)
@@ -183,7 +185,7 @@ def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None)
     """One take per subject prefix of the file (``{"Alice": take, "Bob": take}``; ``{"": take}``
     for a file without prefixes). Write each back with ``write_filled_c3d(..., subject=name)``."""
     path = Path(path)
-    c3d, _, positions = _load(path)
+    c3d, _, positions, _ = _load(path)
     raw = point_labels(c3d)
     probe = marker_set or MarkerSet("all", tuple(dict.fromkeys(canonical_label(x) for x in raw if x.strip())))
     subjects = subjects_of(raw, probe) or [""]
@@ -207,28 +209,25 @@ def write_filled_c3d(source: str | Path, take: Take, target: str | Path, subject
     if target.resolve() == source.resolve():
         raise C3DError(f"{target}: refusing to write over the input file")
     check_coordinates(source, take.positions, "the filled take has")
-    c3d, layout, _positions = _load(source)
+    c3d, layout, _positions, (xyz, residuals, analogs) = _load(source)
     raw = point_labels(c3d)
     subjects = subjects_of(raw, take.marker_set)
     if subject is None and len(subjects) > 1:
         raise C3DError(f"{source}: holds {len(subjects)} subjects ({', '.join(subjects)}); name the one to write")
-    points, residuals = _point_data(source, c3d, layout)
-    points, residuals = points.copy(), residuals.copy()
-    if points.shape[2] != take.n_frames:
-        raise C3DError(f"{source}: has {points.shape[2]} frames, the take has {take.n_frames}")
+    if xyz.shape[2] != take.n_frames:
+        raise C3DError(f"{source}: has {xyz.shape[2]} frames, the take has {take.n_frames}")
+    points = np.asarray(c3d["data"]["points"], dtype=np.float64).copy() if analogs is None else xyz
     scale = _units_scale(c3d, source)
-    for column, index in match_points(raw, take.marker_set, subject).items():
-        values = take.positions[:, column]  # (frames, 3), mm
-        present = ~np.isnan(values[:, 0])
-        points[:3, index, present] = values[present].T / scale
-        was_invalid = present & ((residuals[index] < 0) | np.isnan(points[0, index]))
-        residuals[index, was_invalid] = 0.0
-        points[:3, index, ~present] = np.nan
-        residuals[index, ~present] = -1.0
-    if isinstance(c3d, dict):
-        _xyz, _words, analogs = read_block(source, layout)
-        xyz = np.where(residuals[None] < 0, 0.0, points[:3])
-        atomic_write(target, lambda tmp: write_long(source, layout, xyz, residuals, analogs, tmp))
+    matched = match_points(raw, take.marker_set, subject)
+    columns, indices = list(matched), list(matched.values())
+    values = np.transpose(take.positions[:, columns], (2, 1, 0)) / scale  # (3, markers, frames), file units
+    present = ~np.isnan(values[0])
+    old = residuals[indices]
+    points[:3, indices] = values  # NaN where still missing
+    residuals[indices] = np.where(present, np.where((old < 0) | np.isnan(old), 0.0, old), -1.0)
+    if analogs is not None:
+        np.copyto(points, 0.0, where=residuals[None] < 0)  # invalid samples are written as zeros
+        atomic_write(target, lambda tmp: write_long(source, layout, points, residuals, analogs, tmp))
         return
     c3d["data"]["points"] = points
     c3d["data"]["meta_points"]["residuals"] = residuals[None]

@@ -65,13 +65,13 @@ def check_consistent(path: Path, layout: C3DLayout) -> None:
 
 
 def check_coordinates(path: Path, positions: np.ndarray, what: str = "holds") -> None:
-    """Every present sample must be finite and inside a kilometre (positions in mm)."""
-    present = ~np.isnan(positions).any(axis=-1)
-    values = positions[present]
-    if values.size and not np.isfinite(values).all():
+    """Every present coordinate must be finite and inside a kilometre (positions in mm, NaN = missing)."""
+    flat = positions.reshape(-1)  # fmax/fmin ignore NaN and keep inf
+    largest = max(float(np.fmax.reduce(flat, initial=0.0)), -float(np.fmin.reduce(flat, initial=0.0)))
+    if not np.isfinite(largest):
         raise C3DError(f"{path}: {what} non-finite coordinates: corrupt scale factor or data")
-    if values.size and np.abs(values).max() > MAX_ABS_MM:
+    if largest > MAX_ABS_MM:
         raise C3DError(
-            f"{path}: {what} coordinates up to {np.abs(values).max():.3g} mm, beyond any capture volume: "
+            f"{path}: {what} coordinates up to {largest:.3g} mm, beyond any capture volume: "
             "corrupt scale factor or data"
         )

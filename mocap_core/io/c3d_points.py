@@ -86,14 +86,18 @@ def write_long(
     if point_scale is not None and point_scale.type == 4 and len(point_scale.data) >= 4:
         at = section_start + point_scale.at
         head[at : at + 4] = pack(np.array([scale]))
-    n = xyz.shape[2]
-    block = np.empty((n, layout.points, 4), dtype=np.float32)
+    n, width = xyz.shape[2], 4 * layout.points
+    frames = np.empty((n, width + layout.analog_per_frame), dtype="<f4")
+    block = frames[:, :width].reshape(n, layout.points, 4)
     block[:, :, :3] = np.transpose(xyz, (2, 1, 0))
     block[:, :, 3] = residual_words.T
-    frames = np.concatenate([block.reshape(n, -1), np.asarray(analogs, dtype=np.float32).reshape(n, -1)], axis=1)
+    frames[:, width:] = np.asarray(analogs, dtype=np.float32).reshape(n, -1)
     with open(target, "wb") as out:
         out.write(bytes(head))
-        out.write(pack(frames))
+        if dec:
+            out.write(ieee_to_dec(frames))
+        else:
+            frames.tofile(out)
         padding = -out.tell() % BLOCK
         out.write(b"\0" * padding)
 
