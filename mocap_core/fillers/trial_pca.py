@@ -28,10 +28,12 @@ the seen ones by least squares regularised as the PPCA posterior mean (prior var
 eigenvalue, noise = mean discarded eigenvalue); starting from linear interpolation, six times.
 
 How it was checked: a line-by-line transcription of the MATLAB PredictMissingMarkers (as
-published with the paper, Tits 2017 speed edit) and of its pyCGM2 port
-(``Gloersen2016GapFillingProcedure``) was run next to this module on cmu41 takes with five
-markers missing for 2 s each; R1 and R2 agree with it within 1 % RMSE (eigen-decomposition of
-the covariance instead of the SVD of the data, only the gapped columns reconstructed).
+published with the paper, Tits 2017 speed edit; same logic as pyCGM2's
+``Gloersen2016GapFillingProcedure``) was run next to this module on the nine cmu41 takes with
+five markers missing for 2 s each (three seeds): R1 and R2 agree with it within 0.3 % RMSE per
+fill (14.52 vs 14.53 mm for R2). The extension was measured on the paper's protocol (N = 5, 10,
+20 markers missing per 1-s window): 8-28 times lower RMSE than linear interpolation on cmu41 and gait_pig;
+an edge-offset correction and other widths and variance shares were tried and did not help.
 """
 
 from __future__ import annotations
