@@ -1,16 +1,23 @@
 """Leave-one-subject-out comparison of every method and of the adaptive filler's parts.
 
-    python benchmarks/ablation.py [--missing 5,8,10,15,20] [--seeds 0] [--json out.json] [--variants a,b]
+    python benchmarks/ablation.py [--data cmu41|gait_pig] [--missing 5,8,10,15,20] [--seeds 0]
+                                  [--json out.json] [--variants a,b] [--subjects k]
 
-For each subject of ../shared/data/cmu41, models are trained on the other subjects only and
-the subject's takes are filled under every scenario of ``mocap_core.evaluation.scoring``; errors are
-pooled over all held-out takes. Prints one table per scenario group.
+For each subject of ../shared/data/<data> (cmu41: CMU 41-marker set, subject from the file name;
+gait_pig: the 59 Plug-in-Gait markers, subject = the first 5 characters of the name), models
+are trained on the other subjects only (LiuMcMillanFiller, which is also the adaptive filler's
+prior model) and the subject's takes are filled under every scenario of
+``mocap_core.evaluation.scoring``; errors are pooled over all held-out takes. ``--subjects k``
+keeps every k-th subject (for quick iterations; final numbers use all). Prints one table with
+every method and scenario, and the calibration of every method that reports a std.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import pickle
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -25,41 +32,82 @@ from mocap_core.evaluation.scoring import evaluate
 from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.io.c3d import read_take
+from mocap_core.markerset import PIG59
 
+_BASE = dict(use_take_statistics=False, border_correction=False, short_gap_s=0.0, rigid_bridging=False)
 VARIANTS = {
-    "prior only": dict(use_take_statistics=False, border_correction=False, short_gap_s=0.0),
-    "+ take statistics": dict(border_correction=False, short_gap_s=0.0),
-    "+ border continuity": dict(short_gap_s=0.0),
+    # each part alone on top of the trained prior's Gaussian
+    "prior only": _BASE,
+    "take statistics alone": _BASE | dict(use_take_statistics=True),
+    "border continuity alone": _BASE | dict(border_correction=True),
+    "short-gap spline alone": _BASE | dict(short_gap_s=0.1),
+    "rigid bridging alone": _BASE | dict(rigid_bridging=True, self_validation=False),
+    "rigid + self-validation alone": _BASE | dict(rigid_bridging=True),
+    # the full filler without one part
+    "previous default (no rigid)": dict(rigid_bridging=False),
+    "no self-validation": dict(self_validation=False),
     "adaptive": {},
 }
 
 
+def _kalman():
+    from mocap_core.fillers.kalman import KalmanSmootherFiller  # a colleague's module, still in progress
+
+    return KalmanSmootherFiller()
+
+
+def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMillanFiller:
+    """LiuMcMillanFiller trained on ``train``; pickled under ``cache`` (keyed by the training
+    files' hashes) so that repeated LOSO runs train each fold once."""
+    key = hashlib.sha256("".join(sorted(t.sha256 for t in train)).encode()).hexdigest()[:16]
+    path = Path(cache) / f"liu_{data}_{subject}_{key}.pkl" if cache else None
+    if path is not None and path.exists():
+        return pickle.loads(path.read_bytes())
+    model = LiuMcMillanFiller(seed=0).fit(train)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(pickle.dumps(model))
+    return model
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", default="cmu41", choices=("cmu41", "gait_pig"))
+    parser.add_argument("--subjects", type=int, default=1, help="keep every k-th subject")
     parser.add_argument("--missing", default="5,8,10,15,20")
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--variants", default=",".join(VARIANTS))
-    parser.add_argument("--baselines", default="trial-pca,global-pca,liu2006,spline")
+    parser.add_argument("--baselines", default="trial-pca,kalman,global-pca,liu2006,spline")
     parser.add_argument("--set", action="append", default=[], help="adaptive parameter key=value")
     parser.add_argument("--json", default="")
+    parser.add_argument("--cache", default="/tmp/mocap_fill_ablation_cache", help="trained priors ('' = none)")
+    parser.add_argument("--train-only", action="store_true", help="train (and cache) the priors, no evaluation")
     args = parser.parse_args()
     extra = {k: float(v) for k, v in (s.split("=", 1) for s in args.set)}
     missing = [int(x) for x in args.missing.split(",")]
     seeds = [int(x) for x in args.seeds.split(",")]
-    takes = {p.name: read_take(p, CMU41) for p in sorted((DATA / "cmu41").glob("*.c3d"))}
+    marker_set, subject = (CMU41, subject_of) if args.data == "cmu41" else (PIG59, lambda name: name[:5])
+    takes = {p.name: read_take(p, marker_set) for p in sorted((DATA / args.data).glob("*.c3d"))}
     folds = defaultdict(list)
     for name in takes:
-        folds[subject_of(name)].append(name)
+        folds[subject(name)].append(name)
+    n_subjects = len(folds)
+    folds = dict(sorted(folds.items())[:: args.subjects])
     pooled: dict = defaultdict(lambda: defaultdict(lambda: [0.0, 0, 0]))
     calibration: dict = defaultdict(lambda: [0, 0, 0])
     order: list[str] = []
+    seconds: dict = defaultdict(float)
     for subject, held in sorted(folds.items()):
         train = [t for n, t in takes.items() if n not in held]
-        liu = LiuMcMillanFiller().fit(train)
+        liu = trained_prior(args.data, subject, train, args.cache)
+        print(f"{subject}: prior trained", file=sys.stderr, flush=True)
+        if args.train_only:
+            continue
         methods = {}
         for name in filter(None, args.baselines.split(",")):
             methods[name] = {
                 "trial-pca": TrialPCAFiller,
+                "kalman": _kalman,
                 "spline": SplineInterpolationFiller,
                 "global-pca": liu.as_global_pca,
                 "liu2006": lambda m=liu: m,
@@ -74,12 +122,14 @@ def main() -> int:
             seeds=seeds,
             progress=lambda msg, s=subject: print(f"{s} {msg}", file=sys.stderr, flush=True),
         )
+        for method, value in res["fill_seconds"].items():
+            seconds[method] += value
         for group, rows in res["scenarios"].items():
             for label, cells in rows.items():
                 for method, cell in cells.items():
-                    if "calibration" in cell and method == "adaptive":
+                    if "calibration" in cell:
                         for i, v in enumerate(cell["calibration"]["counts"]):
-                            calibration[f"{group}/{label}"][i] += v
+                            calibration[(method, f"{group}/{label}")][i] += v
                     acc = pooled[(group, label)][method]
                     acc[0] += sum(cell["sum_sq_per_seed"])
                     acc[1] += sum(cell["filled_per_seed"])
@@ -92,7 +142,10 @@ def main() -> int:
         for (g, lab), cells in pooled.items()
     }
     labels = list(table)
-    print(f"LOSO over {len(folds)} subjects, RMSE mm per missing marker ({machine()})")
+    print(
+        f"{args.data}: LOSO over {len(folds)} of {n_subjects} subjects, seeds {args.seeds}, "
+        f"RMSE mm per missing marker ({machine()})"
+    )
     print("| method | " + " | ".join(labels) + " |")
     print("|---" * (len(labels) + 1) + "|")
     for method in order:
@@ -104,20 +157,29 @@ def main() -> int:
                 text += f" ({c['filled_share']:.0%})"
             cells.append(text)
         print(f"| {method} | " + " | ".join(cells) + " |")
-    if calibration:
-        print("\nadaptive: share of filled coordinates within 1 and 2 estimated standard deviations")
-        print("| scenario | within 1 sd | within 2 sd |")
-        print("|---|---|---|")
-        for label, (w1, w2, count) in calibration.items():
-            print(f"| {label} | {w1 / count:.1%} | {w2 / count:.1%} |")
-        total = [sum(v[i] for v in calibration.values()) for i in range(3)]
-        print(f"| all | {total[0] / total[2]:.1%} | {total[1] / total[2]:.1%} |")
+    print("\nfill time, s (all scenarios and folds): " + ", ".join(f"{m} {seconds[m]:.1f}" for m in order))
+    calibrated = [m for m in order if any(k[0] == m for k in calibration)]
+    if calibrated:
+        print("\nshare of filled coordinates within 1 / 2 estimated standard deviations (target 68 / 95 %)")
+        print("| method | " + " | ".join(labels) + " |")
+        print("|---" * (len(labels) + 1) + "|")
+        for method in calibrated:
+            cells = []
+            for lab in labels:
+                w1, w2, count = calibration.get((method, lab), (0, 0, 0))
+                cells.append(f"{w1 / count:.0%} / {w2 / count:.0%}" if count else "n/a")
+            print(f"| {method} | " + " | ".join(cells) + " |")
     if args.json:
         out = {
             "machine": machine(),
             "table": table,
+            "data": args.data,
+            "subjects": sorted(folds),
+            "seeds": seeds,
             "calibration": {
-                k: {"within_1_std": v[0] / v[2], "within_2_std": v[1] / v[2]} for k, v in calibration.items()
+                f"{m}|{k}": {"within_1_std": v[0] / v[2], "within_2_std": v[1] / v[2]}
+                for (m, k), v in calibration.items()
+                if v[2]
             },
         }
         Path(args.json).write_text(json.dumps(out, indent=1))

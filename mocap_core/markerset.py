@@ -46,7 +46,19 @@ class MarkerSet:
 
 
 CMU41 = MarkerSet("cmu41", CMU41_LABELS)
-BUILTIN_MARKER_SETS = {CMU41.name: CMU41}
+
+# Plug-in-Gait full body with the Oxford multi-segment foot: the 59 physical markers of the
+# gait_pig takes (head, spine, arms, pelvis, legs, feet). Model outputs stored as points in the
+# same files (angles, forces, moments, powers, joint centres, centre of mass, segment axes such as
+# HEDO/HEDA/PELO) are not markers and are left out.
+PIG59_LABELS: tuple[str, ...] = tuple(
+    "LFHD RFHD LBHD RBHD C7 T2 T6 T10 T12 RBAK CLAV STRN "
+    "LSHO LELB LWRA LWRB LFIN RSHO RELB RWRA RWRB RFIN SACR RASI LASI "
+    "LTHI LKNE LHFB LTUB LTIB LSHN LANK LHEE LCPG LLCA LSTL LNAV LP1M LP5M LD5M LTOE LHLX "
+    "RTHI RKNE RHFB RTUB RTIB RSHN RANK RHEE RCPG RLCA RSTL RNAV RP1M RP5M RD5M RTOE RHLX".split()
+)
+PIG59 = MarkerSet("pig59", PIG59_LABELS)
+BUILTIN_MARKER_SETS = {CMU41.name: CMU41, PIG59.name: PIG59}
 
 
 def canonical_label(raw: str) -> str:

@@ -7,6 +7,8 @@ from mocap_core import CMU41, SplineInterpolationFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller, bridge_factor
 from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.kernels.ensemble import validation_mask
+from mocap_core.kernels.rigid import nearest_rotation, rigid_bridge
 
 
 def _gapped(take, n_missing, seed=0):
@@ -37,10 +39,54 @@ def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
             held_out.positions, AdaptiveFiller(prior_model=liu_model, **params).fill(gapped).take.positions, removed
         )
 
-    prior_only = rmse(use_take_statistics=False, border_correction=False)
-    with_take = rmse(border_correction=False)
+    gaussian = dict(rigid_bridging=False)
+    prior_only = rmse(use_take_statistics=False, border_correction=False, **gaussian)
+    with_take = rmse(border_correction=False, **gaussian)
+    with_border = rmse(**gaussian)
     full = rmse()
-    assert full < with_take < prior_only
+    assert full < 0.85 * with_border < with_take < prior_only, (full, with_border, with_take, prior_only)
+
+
+def test_rigid_bridging_restores_a_head_marker_within_a_few_mm(liu_model, held_out):
+    """The four head markers move as one body: a 1-s gap of one of them is bridged from the
+    other three far better than the Gaussian pose model can."""
+    removed = np.zeros(held_out.observed.shape, dtype=bool)
+    removed[200:320, CMU41.index("LFHD")] = True
+    removed &= held_out.observed
+    gapped = held_out.with_missing(removed)
+
+    def rmse(estimate):
+        return rmse_per_marker(held_out.positions, estimate, removed)
+
+    rigid = rmse(rigid_bridge(gapped.positions))
+    gaussian = rmse(AdaptiveFiller(prior_model=liu_model, rigid_bridging=False).fill(gapped).take.positions)
+    ours = rmse(AdaptiveFiller(prior_model=liu_model).fill(gapped).take.positions)
+    assert rigid < 5.0 and rigid < 0.5 * gaussian, (rigid, gaussian)
+    assert ours < 0.5 * gaussian, (ours, gaussian)
+
+
+def test_nearest_rotation_matches_the_svd_solution():
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(200, 3, 3))
+    rot, proper = nearest_rotation(m)
+    u, _, vt = np.linalg.svd(m)
+    polar = u @ vt
+    assert proper.mean() > 0.3  # the rest has det < 0 and is left to the SVD
+    np.testing.assert_allclose(rot[proper], polar[proper], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(rot[proper]), 1.0, atol=1e-9)
+
+
+def test_validation_gaps_copy_the_take_pattern_on_observed_samples():
+    observed = np.ones((400, 6), dtype=bool)
+    observed[50:110, 1] = False
+    observed[250:310, 1] = False
+    observed[20:30, 4] = False
+    hidden = validation_mask(observed)
+    assert not (hidden & ~observed).any()
+    assert 30 <= hidden[:, 1].sum() <= 90  # about one of the two shifted gaps
+    assert not hidden[:, [0, 2, 3, 5]].any()
+    observed[:, 3] = False  # a marker never seen has nothing to hide
+    assert not validation_mask(observed)[:, 3].any()
 
 
 def test_estimates_meet_the_observed_trajectory_at_gap_borders(liu_model_small, sample_takes):

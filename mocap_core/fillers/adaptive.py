@@ -30,7 +30,9 @@ import numpy as np
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import SplineInterpolationFiller
 from mocap_core.kernels.body_frame import to_world
+from mocap_core.kernels.ensemble import distance_bins, fit_error_model, validation_mask
 from mocap_core.kernels.gaussian import conditional, fit_gaussian_map
+from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take, gap_runs
@@ -94,6 +96,11 @@ class AdaptiveFiller(BodyPoseFiller):
         short_gap_s: float = 0.1,
         residual_time_s: float = 0.5,
         std_inflation: float = 1.6,
+        rigid_bridging: bool = True,
+        n_donors: int = 6,
+        rigid_step_s: float = 1 / 30,
+        self_validation: bool = True,
+        validation_prior_s: float = 0.5,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
@@ -106,6 +113,11 @@ class AdaptiveFiller(BodyPoseFiller):
         self.short_gap_s = short_gap_s
         self.residual_time_s = residual_time_s
         self.std_inflation = std_inflation
+        self.rigid_bridging = rigid_bridging
+        self.n_donors = n_donors
+        self.rigid_step_s = rigid_step_s
+        self.self_validation = self_validation
+        self.validation_prior_s = validation_prior_s
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
 
@@ -118,8 +130,11 @@ class AdaptiveFiller(BodyPoseFiller):
             self._fit_body_space(takes)
         return self
 
-    def _estimate(self, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _estimate(self, body: np.ndarray, model=None) -> tuple[np.ndarray, np.ndarray, object]:
         groups = pattern_groups(np.isnan(body))
+        if model is not None:  # the take's fitted model, reused
+            completed, variance, _ = conditional(body, model, groups)
+            return completed, variance, model
         model = self.body_space_.pose_prior
         if self.use_take_statistics:
             model = fit_gaussian_map(body, model, self.prior_frames, n_iterations=self.n_em_iterations, groups=groups)
@@ -129,20 +144,8 @@ class AdaptiveFiller(BodyPoseFiller):
     def fill(self, take: Take) -> FillResult:
         if not hasattr(self, "body_space_"):
             self.fit()
-        body, frames, enough = self._body_poses(take)
-        n, m = take.n_frames, take.n_markers
-        estimate = np.full_like(body, np.nan)
-        variance = np.full_like(body, np.nan)
-        rows = np.flatnonzero(enough)
-        if len(rows):
-            completed, var, model = self._estimate(body[rows])
-            completed, scale = self._correct_borders(body[rows], completed, model, take.observed[rows])
-            estimate[rows], variance[rows] = completed, var * scale
-        world = to_world(estimate.reshape(n, m, 3), frames)
+        world, std = self._combined(take)
         world = self._short_gaps_by_spline(take, world)
-        std = self.std_inflation * np.sqrt(variance.reshape(n, m, 3).mean(axis=2))
-        if self.border_correction:
-            std = std * np.sqrt(bridge_factor(take.observed, self.residual_time_s * take.frame_rate))
         result = merge_estimate(take, world, self.method)
         std = np.where(result.filled, std, np.nan)
         if self.max_std_mm is not None:
@@ -151,6 +154,62 @@ class AdaptiveFiller(BodyPoseFiller):
             result = merge_estimate(take, world, self.method)
             std = np.where(result.filled, std, np.nan)
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
+
+    def _estimators(self, take: Take, spread, model=None) -> tuple[np.ndarray, np.ndarray, object]:
+        """(K, frames, markers, 3) estimates of every missing sample by each estimator (NaN
+        where it has none; the Gaussian first), the Gaussian's model std (frames, markers) and
+        its fitted pose model (``model``, if given, is used instead of fitting one)."""
+        world, std, model = self._gaussian_world(take, model)
+        out = [world]
+        if self.rigid_bridging:
+            step = max(1, round(self.rigid_step_s * take.frame_rate))
+            out.append(rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step))
+        return np.stack(out), std, model
+
+    def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
+        spread = distance_spread(take.positions) if self.rigid_bridging else None
+        estimates, std, _ = self._estimators(take, spread)
+        if len(estimates) == 1:
+            return estimates[0], std
+        if not self.self_validation:  # the later estimators, where they have an estimate, override
+            world = estimates[0]
+            for other in estimates[1:]:
+                world = np.where(np.isnan(other), world, other)
+            return world, std
+        hidden = validation_mask(take.observed)
+        check = take.with_missing(hidden)
+        t, i = np.nonzero(hidden)
+        errors = self._estimators(check, spread)[0][:, t, i] - take.positions[t, i]
+        bins = distance_bins(check.observed, take.frame_rate)
+        errors_model = fit_error_model(errors, bins[t, i], i, take.n_markers, self.validation_prior_s * take.frame_rate)
+        if errors_model is None:
+            return estimates[0], std
+        world = estimates[0].copy()
+        t, i = np.nonzero(~take.observed & take.observed.any(axis=0))
+        bins = distance_bins(take.observed, take.frame_rate)
+        combined, variance = errors_model.combine(estimates[:, t, i], bins[t, i], i)
+        world[t, i] = combined
+        std = std.copy()
+        std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
+        return world, std
+
+    def _gaussian_world(self, take: Take, model=None) -> tuple[np.ndarray, np.ndarray, object]:
+        """The Gaussian estimate in world coordinates, its std from the model, and the model."""
+        body, frames, enough = self._body_poses(take)
+        n, m = take.n_frames, take.n_markers
+        estimate = np.full_like(body, np.nan)
+        variance = np.full_like(body, np.nan)
+        rows = np.flatnonzero(enough)
+        if len(rows):
+            completed, var, model = self._estimate(body[rows], model)
+            completed, scale = self._correct_borders(body[rows], completed, model, take.observed[rows])
+            estimate[rows], variance[rows] = completed, var * scale
+        world = to_world(estimate.reshape(n, m, 3), frames)
+        world = np.where(take.observed[..., None], np.nan, world)
+        std = self.std_inflation * np.sqrt(variance.reshape(n, m, 3).mean(axis=2))
+        if self.border_correction:
+            std = std * np.sqrt(bridge_factor(take.observed, self.residual_time_s * take.frame_rate))
+        return world, std, model
 
     def _correct_borders(self, body, completed, model, observed) -> tuple[np.ndarray, float]:
         """Border continuity, and the factor by which the model's variance understates its

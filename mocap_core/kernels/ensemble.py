@@ -1,0 +1,153 @@
+"""Self-validation on the take: measure each estimator's errors where the truth is known, and
+combine the estimators by their measured error covariance (after Tits et al. 2018, PLoS ONE
+13(7): e0199744, "MocapRecovery").
+
+1. Validation gaps: the take's own missing pattern, shifted in time (by half the take, or a
+   third or a quarter, whichever lands most of it on observed samples) so that the gaps have
+   the lengths, the co-missing markers and the density of the real ones; keeping every
+   other shifted gap of each marker (so the validation take has at most about 1.5 times the
+   real missing share) and only samples that are observed.
+2. Every estimator fills the validation take; its errors on the hidden samples are binned
+   by the sample's distance from the gap borders, ``h = since * until / (since + until)``
+   frames (the variance of a residual pinned at both borders grows like h), on a log scale.
+3. Error model of estimator e at a sample of marker i in bin b (per-axis variance):
+   ``v_e(i, b) = c_e(b) * f_e(i)``: the pooled mean squared error of the bin, times the
+   marker's own mean ratio to it, shrunk to 1 with ``prior_samples`` pseudo samples. Bins
+   without validation samples take the nearest lower bin's value (errors grow with h).
+4. Combination: per bin the pooled correlation R_b of the estimators' normalised errors; at
+   each sample, with S = diag(sqrt(v)), the minimum-variance unbiased weights
+   ``w = (S R S)^-1 1 / 1^T (S R S)^-1 1`` and variance ``1 / 1^T (S R S)^-1 1``. An
+   estimator without an estimate at a sample gets no weight there.
+5. Calibration: the combined variance is scaled per bin by the mean squared normalised error
+   of the combination on the validation samples, so the reported standard deviation is the
+   one measured on this take.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mocap_core.take import gap_runs
+
+_BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
+
+
+def validation_mask(observed: np.ndarray) -> np.ndarray:
+    """(frames, markers) observed samples to hide: every other gap of each marker's missing
+    pattern shifted by half the take."""
+    n = observed.shape[0]
+    shifts = [n // 2, n // 3, (2 * n) // 3, n // 4, (3 * n) // 4]  # the one keeping most of the pattern
+    shift = max(shifts, key=lambda k: int((np.roll(~observed, k, axis=0) & observed).sum()))
+    shifted = np.roll(~observed, shift, axis=0)
+    keep = np.zeros_like(observed)
+    for marker in np.flatnonzero(shifted.any(axis=0) & ~shifted.all(axis=0)):
+        for number, (start, stop) in enumerate(gap_runs(~shifted[:, marker])):
+            if number % 2 == 0:
+                keep[start:stop, marker] = True
+    return keep & observed
+
+
+def pinned_distance(observed: np.ndarray) -> np.ndarray:
+    """(frames, markers) h = since * until / (since + until) frames from the gap borders (the
+    distance to the one border at a take's end; inf where a marker is never observed)."""
+    n = observed.shape[0]
+    frames = np.arange(n, dtype=np.float64)[:, None]
+    since = frames - np.maximum.accumulate(np.where(observed, frames, -np.inf), axis=0)
+    until = np.minimum.accumulate(np.where(observed, frames, np.inf)[::-1], axis=0)[::-1] - frames
+    with np.errstate(invalid="ignore", divide="ignore"):
+        two_sided = since * until / (since + until)
+    h = np.where(np.isinf(since) | np.isinf(until), np.minimum(since, until), two_sided)
+    return np.where(observed, 0.0, h)
+
+
+def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:
+    """(frames, markers) bin of h on a log scale (len(_BIN_EDGES_S) + 1 bins)."""
+    return np.searchsorted(_BIN_EDGES_S * frame_rate, pinned_distance(observed))
+
+
+@dataclass
+class ErrorModel:
+    bin_mse: np.ndarray  # (K, bins) per-axis mean squared error per estimator and bin
+    marker_factor: np.ndarray  # (K, markers)
+    correlation: np.ndarray  # (bins, K, K)
+    calibration: np.ndarray  # (bins,) combined variance factor
+
+    def variances(self, bins: np.ndarray, markers: np.ndarray) -> np.ndarray:
+        """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
+        return self.bin_mse[:, bins] * self.marker_factor[:, markers]
+
+    def combine(self, estimates: np.ndarray, bins: np.ndarray, markers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``estimates`` (K, s, 3), NaN where an estimator has none -> (s, 3) combined
+        estimate and (s,) calibrated per-axis variance (NaN where no estimator has one)."""
+        k = estimates.shape[0]
+        available = ~np.isnan(estimates[..., 0])  # (K, s)
+        var = self.variances(bins, markers)
+        std = np.sqrt(np.where(available, var, 1e12))
+        cov = self.correlation[bins] * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
+        cov += 1e-9 * np.eye(k) * cov.diagonal(axis1=1, axis2=2).max(axis=1)[:, None, None]
+        ones = np.ones((len(bins), k, 1))
+        inv_one = np.linalg.solve(cov, ones)[..., 0]  # (s, K)
+        total = inv_one.sum(axis=1)
+        weight = inv_one / total[:, None]
+        combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
+        variance = self.calibration[bins] / total
+        none = ~available.any(axis=0)
+        combined[none] = np.nan
+        variance[none] = np.nan
+        return combined, variance
+
+
+def _fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Bins without samples take the nearest lower populated bin (else the nearest higher)."""
+    out = values.copy()
+    populated = np.flatnonzero(counts > 0)
+    for b in range(len(out)):
+        if counts[b] == 0:
+            lower = populated[populated < b]
+            out[b] = out[lower[-1]] if len(lower) else out[populated[populated > b][0]]
+    return out
+
+
+def fit_error_model(
+    errors: np.ndarray, bins: np.ndarray, markers: np.ndarray, n_markers: int, prior_samples: float
+) -> ErrorModel | None:
+    """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
+    had none); None when there are no validation samples."""
+    k, s, _ = errors.shape
+    n_bins = len(_BIN_EDGES_S) + 1
+    if s == 0:
+        return None
+    sq = (errors**2).mean(axis=2)  # per-axis squared error (K, s)
+    bin_mse = np.ones((k, n_bins))
+    factor = np.ones((k, n_markers))
+    for e in range(k):
+        ok = ~np.isnan(sq[e])
+        if not ok.any():
+            bin_mse[e] = 1e12
+            continue
+        counts = np.bincount(bins[ok], minlength=n_bins)
+        sums = np.bincount(bins[ok], weights=sq[e, ok], minlength=n_bins)
+        bin_mse[e] = np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-6)
+        ratio = sq[e, ok] / bin_mse[e, bins[ok]]
+        m_sum = np.bincount(markers[ok], weights=ratio, minlength=n_markers)
+        m_count = np.bincount(markers[ok], minlength=n_markers)
+        factor[e] = (m_sum + prior_samples) / (m_count + prior_samples)
+    model = ErrorModel(bin_mse, factor, np.tile(np.eye(k), (n_bins, 1, 1)), np.ones(n_bins))
+    var = model.variances(bins, markers)  # (K, s)
+    z = errors / np.sqrt(var)[..., None]  # (K, s, 3)
+    for b in range(n_bins):
+        rows = (bins == b) & ~np.isnan(z[..., 0]).any(axis=0)
+        if rows.sum() >= 10:
+            zz = z[:, rows].reshape(k, -1)
+            c = zz @ zz.T
+            d = np.sqrt(np.diag(c))
+            model.correlation[b] = 0.99 * c / np.outer(d, d) + 0.01 * np.eye(k)  # a little shrinkage: always PD
+    combined, variance = model.combine(np.zeros_like(errors) + errors, bins, markers)  # errors combine linearly
+    ok = ~np.isnan(variance)
+    counts = np.bincount(bins[ok], minlength=n_bins)
+    sums = np.bincount(bins[ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
+    if counts.sum():
+        model.calibration = np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
+    return model
