@@ -20,7 +20,8 @@ EXPECTED_FAILURES = {
     "c3dio_truncated.c3d": "truncated or corrupt",
     "c3dorg_BKINtechnologies.c3d": "declares more data than it can hold",
     "c3dorg_bad_parameter_section.c3d": "corrupt parameter section",
-    "c3dorg_Dance_offset_not_int.c3d": "OFFSET parameter is not an INT",
+    # Also has OFFSET as floats (ezc3d: "OFFSET parameter is not an INT"); the pre-check sees this first.
+    "c3dorg_Dance_offset_not_int.c3d": "POINT:FRAMES is 500, the header declares 499 frames",
     "c3dorg_phasespace_no_frames.c3d": "has no points",
     "nimble_no_points.c3d": "has no points",
 }

@@ -32,7 +32,7 @@ def ezc3d_like(layout: C3DLayout) -> dict:
             dims = parameter.dims or (len(parameter.data),)
             width = dims[0] if dims else 0
             text = parameter.data.decode("latin-1")
-            value = [text[i : i + width].rstrip() for i in range(0, len(text), width)] if width else [""]
+            value = [text[i : i + width].rstrip(" \0") for i in range(0, len(text), width)] if width else []
             value = value if len(dims) > 1 else value[:1]
         else:
             value = parameter.numbers(layout.processor)
