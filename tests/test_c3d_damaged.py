@@ -9,7 +9,7 @@ import pytest
 
 from mocap_core import CMU41, C3DError, read_take, write_filled_c3d
 from mocap_core.io.c3d_precheck import BLOCK, read_layout
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, SHARED
 
 FLOAT_TAKE = SAMPLES / "85_02.c3d"  # Intel, float data, POINT:SCALE -0.05
 INT_TAKE = SAMPLES / "cmu_dribble_shoot_basketball.c3d"  # DEC, integer data
@@ -129,3 +129,32 @@ def test_the_parameter_walk_refuses_records_past_the_section(tmp_path):
     path = _copy(tmp_path, FLOAT_TAKE, "dims.c3d", edit)
     with pytest.raises(C3DError, match=r"dims\.c3d: corrupt parameter section \(parameter LABELS declares"):
         read_take(path, CMU41)
+
+
+GAIT = SHARED / "gait_pig" / "HC21A06.c3d"  # 24 analog channels
+
+
+@pytest.mark.parametrize(
+    ("edit", "reason"),
+    [
+        # Found by fuzzing: the first three one-byte changes made ezc3d crash the interpreter (SIGSEGV);
+        # the last one ezc3d reads, with analog channels that cannot be right.
+        (lambda d, L: d.__setitem__(_name_at(L, "POINT", "FORCES") - 1, 0xB0), "group FORCES has a description of 255"),
+        (lambda d, L: d.__setitem__(_name_at(L, "ANALOG", "SCALE") + 1, 0xA1), "ANALOG:SCALE has 0 values for 24"),
+        (lambda d, L: d.__setitem__(_name_at(L, "ANALOG", "OFFSET") + 5, 0x6B), "ANALOG:OFFSET has 0 values for 24"),
+        (lambda d, L: d.__setitem__(_param_at(L, "ANALOG", "USED"), 7), "ANALOG:USED is 7, the header declares 240"),
+    ],
+    ids=["parameter-turned-group", "no-analog-scale", "no-analog-offset", "analog-used"],
+)
+def test_parameter_damage_that_crashed_ezc3d_is_refused_first(tmp_path, edit, reason):
+    if not GAIT.exists():
+        pytest.skip("../shared/data/gait_pig is not present")
+    path = _copy(tmp_path, GAIT, "gait.c3d", edit)
+    with pytest.raises(C3DError, match=rf"gait\.c3d: corrupt parameter section \({reason}"):
+        read_take(path)
+
+
+def _name_at(layout, group, name):
+    """Where the parameter's name starts in the file (its data follows name, offset, type, dims)."""
+    parameter = layout.parameters[(group, name)]
+    return _param_at(layout, group, name) - len(parameter.dims) - 4 - len(name)

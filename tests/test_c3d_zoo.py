@@ -18,7 +18,8 @@ EXPECTED_FAILURES = {
     "btk_badParameterOffset.c3d": "corrupt parameter section",
     "c3dio_simple_1k.c3d": "unknown processor type",
     "c3dio_truncated.c3d": "truncated or corrupt",
-    "c3dorg_BKINtechnologies.c3d": "declares more data than it can hold",
+    # A description length byte of 163 (ezc3d reads it signed and asks for ~2**64 bytes: bad_alloc).
+    "c3dorg_BKINtechnologies.c3d": "corrupt parameter section",
     "c3dorg_bad_parameter_section.c3d": "corrupt parameter section",
     # Also has OFFSET as floats (ezc3d: "OFFSET parameter is not an INT"); the pre-check sees this first.
     "c3dorg_Dance_offset_not_int.c3d": "POINT:FRAMES is 500, the header declares 499 frames",
@@ -49,7 +50,10 @@ def test_reading_the_whole_zoo_stays_under_a_gigabyte():
         "for p in sorted(pathlib.Path(sys.argv[1]).glob('*.c3d')):\n"
         "    try: read_take(p)\n"
         "    except C3DError: pass\n"
-        "print(json.dumps(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024))\n"
+        # VmHWM is this process's own peak; ru_maxrss can carry the parent's peak over exec.
+        "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM:')]\n"
+        "peak = int(hwm[0].split()[1]) if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss\n"
+        "print(json.dumps(peak / 1024))\n"
     )
     out = subprocess.run([sys.executable, "-c", script, str(ZOO)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr

@@ -163,6 +163,13 @@ def _take(path: Path, c3d, positions: np.ndarray, marker_set: MarkerSet, subject
     )
 
 
+def _own_marker_set(path: Path, c3d, subject: str | None) -> MarkerSet:
+    labels = tuple(_marker_labels(c3d, subject))
+    if not labels:
+        raise C3DError(f"{path}: has no labelled marker points (only unlabelled points or model outputs)")
+    return MarkerSet(f"{path.stem}-{subject or 'points'}", labels)
+
+
 def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     """Read a C3D file; markers are matched by canonical label (ignoring case), never by position.
 
@@ -172,7 +179,7 @@ def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     path = Path(path)
     c3d, _, positions, _ = _load(path)
     if marker_set is None:
-        marker_set = MarkerSet(f"{path.stem}-points", tuple(_marker_labels(c3d)))
+        marker_set = _own_marker_set(path, c3d, None)
     subjects = subjects_of(point_labels(c3d), marker_set)
     if len(subjects) > 1:
         raise C3DError(
@@ -192,7 +199,7 @@ def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None)
     sha = file_sha256(path)
     out: dict[str, Take] = {}
     for subject in subjects:
-        chosen = marker_set or MarkerSet(f"{path.stem}-{subject or 'points'}", tuple(_marker_labels(c3d, subject)))
+        chosen = marker_set or _own_marker_set(path, c3d, subject)
         out[subject] = _take(path, c3d, positions, chosen, subject or None, sha)
     return out
 

@@ -100,6 +100,13 @@ class C3DLayout:
         return header
 
 
+def _check_description(path: Path, section: bytes, at: int, what: str, end: int) -> None:
+    """A record's description: a length byte below 128 (ezc3d reads it signed) and the text, inside."""
+    if at + 1 > end or section[at] >= 128 or at + 1 + section[at] > end:
+        length = section[at] if at < end else "no"
+        raise C3DFormatError(f"{path}: corrupt parameter section ({what} has a description of {length} bytes)")
+
+
 def _walk_parameters(path: Path, section: bytes, processor: int) -> dict[tuple[str, str], Parameter]:
     groups: dict[int, str] = {}
     records: list[tuple[int, str, Parameter]] = []
@@ -116,8 +123,7 @@ def _walk_parameters(path: Path, section: bytes, processor: int) -> dict[tuple[s
         offset = struct.unpack_from("<h", section, start)[0]
         body = start + 2
         if group_id < 0:
-            if body + 1 > end or body + 1 + section[body] > end:
-                raise C3DFormatError(f"{path}: corrupt parameter section (group {name} runs past its end)")
+            _check_description(path, section, body, f"group {name}", end)
             groups[-group_id] = name
         elif group_id > 0:
             if body + 2 > end:
@@ -135,6 +141,7 @@ def _walk_parameters(path: Path, section: bytes, processor: int) -> dict[tuple[s
                     f"{path}: corrupt parameter section (parameter {name} declares {size} bytes of data, "
                     f"which do not fit the section)"
                 )
+            _check_description(path, section, data + size, f"parameter {name}", end)
             records.append((group_id, name, Parameter(kind, dims, section[data : data + size], data)))
         if offset == 0:
             break
@@ -186,12 +193,34 @@ def read_layout(path: str | Path) -> C3DLayout:
     )
     if not math.isfinite(scale) or scale == 0:
         raise C3DFormatError(f"{path}: corrupt header (scale factor {scale})")
+    _check_analog(path, layout)
     declared, available = layout.n_frames * layout.frame_bytes, size - (layout.data_start - 1) * BLOCK
     if layout.n_frames and layout.points + layout.analog_per_frame and (layout.data_start == 0 or declared > available):
         raise C3DFormatError(
             f"{path}: truncated (the header declares {declared} bytes of data, the file holds {max(available, 0)})"
         )
     return layout
+
+
+def _check_analog(path: Path, layout: C3DLayout) -> None:
+    """Analog samples need ANALOG:USED channels with a SCALE and an OFFSET each (ezc3d crashes without)."""
+    if layout.analog_per_frame == 0:
+        return
+    used = layout.param("ANALOG", "USED")
+    channels = int(np.uint16(used[0])) if used is not None and len(used) else 0
+    if channels == 0 or layout.analog_per_frame % channels:
+        raise C3DFormatError(
+            f"{path}: corrupt parameter section (ANALOG:USED is {channels}, the header declares "
+            f"{layout.analog_per_frame} analog samples per frame)"
+        )
+    for name in ("SCALE", "OFFSET", "GEN_SCALE"):
+        values = layout.param("ANALOG", name)
+        needed = 1 if name == "GEN_SCALE" else channels
+        if values is None or len(values) < needed:
+            have = 0 if values is None else len(values)
+            raise C3DFormatError(
+                f"{path}: corrupt parameter section (ANALOG:{name} has {have} values for {channels} analog channels)"
+            )
 
 
 def check_c3d(path: str | Path) -> None:
