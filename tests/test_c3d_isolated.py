@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, C3DError, read_take
+from mocap_core.io.c3d import marker_labels
 from mocap_core.io.isolated import (
+    marker_labels_isolated,
     read_take_isolated,
     read_takes_by_subject_isolated,
     run_isolated,
@@ -88,6 +90,7 @@ def test_isolated_read_and_write_match_the_plain_ones_from_threads(tmp_path, cra
     write_filled_c3d_isolated(GOOD, results[files.index(GOOD)], target)
     np.testing.assert_allclose(read_take(target, CMU41).positions, read_take(GOOD, CMU41).positions, atol=1e-3)
     assert list(read_takes_by_subject_isolated(GOOD, CMU41)) == ["Male"]
+    assert marker_labels_isolated(GOOD) == marker_labels(GOOD)
 
 
 def test_isolated_write_refuses_a_damaged_source(tmp_path, crashing_copy):
@@ -95,3 +98,13 @@ def test_isolated_write_refuses_a_damaged_source(tmp_path, crashing_copy):
     with pytest.raises(C3DError, match=r"gain_dims\.c3d"):
         write_filled_c3d_isolated(crashing_copy, take, tmp_path / "out.c3d")
     assert not (tmp_path / "out.c3d").exists()
+
+
+def test_a_writer_stopped_half_way_leaves_no_partial_file(tmp_path):
+    take = read_take(GOOD, CMU41)
+    target = tmp_path / "out.c3d"
+    stale = tmp_path / ".out.abc123.part.c3d"  # what atomic_write leaves when its process is killed
+    stale.write_bytes(b"partial")
+    with pytest.raises(C3DError, match=r"85_02\.c3d: the C3D writer took longer than 0\.01 s"):
+        write_filled_c3d_isolated(GOOD, take, target, timeout_s=0.01)
+    assert not target.exists() and not stale.exists()

@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from mocap_core.io.c3d import C3DError, read_take, read_takes_by_subject, write_filled_c3d
+from mocap_core.io.c3d import C3DError, marker_labels, read_take, read_takes_by_subject, write_filled_c3d
 from mocap_core.markerset import MarkerSet
 from mocap_core.take import Take
 
@@ -162,9 +162,30 @@ def write_filled_c3d_isolated(
     source: str | Path,
     take: Take,
     target: str | Path,
+    subject: str | None = None,
     *,
     timeout_s: float = DEFAULT_TIMEOUT_S,
     memory_cap: int | None = DEFAULT_MEMORY_CAP,
 ) -> None:
-    """``write_filled_c3d`` in a child process (it re-reads ``source``, which may be damaged)."""
-    run_isolated(write_filled_c3d, (source, take, target), source, timeout_s, memory_cap, "writer")
+    """``write_filled_c3d`` in a child process (it re-reads ``source``, which may be damaged).
+
+    A child killed half-way leaves no partial output: its temporary file is removed here."""
+    started = time.time()
+    try:
+        run_isolated(write_filled_c3d, (source, take, target, subject), source, timeout_s, memory_cap, "writer")
+    except C3DError:
+        target = Path(target)
+        for tmp in target.parent.glob(f".{target.stem}.*.part{target.suffix.lower()}"):
+            try:
+                if tmp.stat().st_mtime >= started - 1:
+                    tmp.unlink()
+            except OSError:
+                pass
+        raise
+
+
+def marker_labels_isolated(
+    path: str | Path, *, timeout_s: float = DEFAULT_TIMEOUT_S, memory_cap: int | None = DEFAULT_MEMORY_CAP
+) -> list[str]:
+    """``marker_labels`` in a child process."""
+    return run_isolated(marker_labels, (path,), path, timeout_s, memory_cap, "reader")
