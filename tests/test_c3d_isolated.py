@@ -108,3 +108,20 @@ def test_a_writer_stopped_half_way_leaves_no_partial_file(tmp_path):
     with pytest.raises(C3DError, match=r"85_02\.c3d: the C3D writer took longer than 0\.01 s"):
         write_filled_c3d_isolated(GOOD, take, target, timeout_s=0.01)
     assert not target.exists() and not stale.exists()
+
+
+def test_a_daemonic_caller_gets_the_same_isolation_through_a_subprocess(monkeypatch, crashing_copy):
+    # Dask workers are daemonic processes, which multiprocessing does not let have children.
+    import mocap_core.io.isolated as isolated
+
+    class Daemon:
+        daemon = True
+
+    monkeypatch.setattr(isolated.multiprocessing, "current_process", lambda: Daemon())
+    np.testing.assert_array_equal(read_take_isolated(GOOD, CMU41).positions, read_take(GOOD, CMU41).positions)
+    with pytest.raises(C3DError, match=r"gain_dims\.c3d: the C3D reader crashed \(signal 11, SIGSEGV\)"):
+        run_isolated(ezc3d.c3d, (str(crashing_copy),), crashing_copy, 60, None)
+    with pytest.raises(C3DError, match=r"gain_dims\.c3d: corrupt parameter section"):
+        read_take_isolated(crashing_copy, CMU41)
+    with pytest.raises(C3DError, match=r"slow\.c3d: the C3D reader took longer than 0\.5 s"):
+        run_isolated(time.sleep, (30,), "slow.c3d", 0.5, None)

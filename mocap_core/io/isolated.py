@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import pickle
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -28,6 +31,7 @@ from mocap_core.take import Take
 DEFAULT_TIMEOUT_S = 120.0
 # The child may grow its address space by this much beyond what it has after start-up.
 DEFAULT_MEMORY_CAP = 4 * 2**30
+_TIMED_OUT = "timed out"
 _context_lock = threading.Lock()
 _context = None
 
@@ -87,39 +91,76 @@ def _signal_name(number: int) -> str:
         return f"signal {number}"
 
 
+def _in_forkserver(function: Callable, args: tuple, timeout_s: float, memory_cap: int | None):
+    """(message or None, exit code); None for the message when the time limit stopped the child."""
+    ctx = _get_context()
+    receiver, sender = ctx.Pipe(duplex=False)
+    process = ctx.Process(target=_child, args=(sender, function, args, os.getcwd(), memory_cap), daemon=True)
+    message = None
+    try:
+        process.start()
+        sender.close()
+        deadline = time.monotonic() + timeout_s
+        if not receiver.poll(max(deadline - time.monotonic(), 0.0)):
+            return _TIMED_OUT, None
+        try:
+            message = receiver.recv()
+        except (EOFError, OSError):
+            message = None
+        process.join(max(deadline - time.monotonic(), 1.0))
+    finally:
+        receiver.close()
+        if process.is_alive():
+            process.kill()
+        if process.pid is not None:
+            process.join()
+    return message, process.exitcode
+
+
+def _in_subprocess(function: Callable, args: tuple, timeout_s: float, memory_cap: int | None):
+    """The same in a fresh interpreter, for daemonic processes (Dask workers), which
+    multiprocessing forbids to have children. Slower: the child imports everything."""
+    job = pickle.dumps((function, args, os.getcwd(), memory_cap))
+    command = [sys.executable, "-c", "from mocap_core.io.isolated import _subprocess_main; _subprocess_main()"]
+    try:
+        done = subprocess.run(command, input=job, capture_output=True, timeout=timeout_s, check=False)
+    except subprocess.TimeoutExpired:
+        return _TIMED_OUT, None
+    try:
+        return pickle.loads(done.stdout), done.returncode
+    except Exception:
+        return None, done.returncode
+
+
+class _Pipe:
+    def __init__(self, stream):
+        self.stream = stream
+
+    def send(self, message) -> None:
+        self.stream.write(pickle.dumps(message))
+
+    def close(self) -> None:
+        self.stream.flush()
+
+
+def _subprocess_main() -> None:
+    function, args, cwd, memory_cap = pickle.loads(sys.stdin.buffer.read())
+    answer = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # whatever the reader prints goes to stderr, not into the answer
+    _child(_Pipe(answer), function, args, cwd, memory_cap)
+
+
 def run_isolated(
     function: Callable, args: tuple, path: str | Path, timeout_s: float, memory_cap: int | None, verb: str = "reader"
 ):
     """Run ``function(*args)`` in a child (``function`` must be importable by name); any way the
     child can fail (crash, timeout, memory) becomes a C3DError naming ``path``."""
-    ctx = _get_context()
-    receiver, sender = ctx.Pipe(duplex=False)
-    process = ctx.Process(target=_child, args=(sender, function, args, os.getcwd(), memory_cap), daemon=True)
-    try:
-        process.start()
-        sender.close()
-        deadline = time.monotonic() + timeout_s
-        message = None
-        if receiver.poll(max(deadline - time.monotonic(), 0.0)):
-            try:
-                message = receiver.recv()
-            except (EOFError, OSError):
-                message = None
-        else:
-            process.kill()
-            process.join()
-            raise C3DError(f"{path}: the C3D {verb} took longer than {timeout_s:g} s and was stopped")
-        process.join(max(deadline - time.monotonic(), 1.0))
-        if process.exitcode is None:
-            process.kill()
-            process.join()
-    finally:
-        receiver.close()
-        if process.is_alive():
-            process.kill()
-            process.join()
+    daemonic = multiprocessing.current_process().daemon
+    run = _in_subprocess if daemonic else _in_forkserver
+    message, code = run(function, args, timeout_s, memory_cap)
+    if message is _TIMED_OUT:
+        raise C3DError(f"{path}: the C3D {verb} took longer than {timeout_s:g} s and was stopped")
     if message is None:
-        code = process.exitcode
         if code is not None and code < 0:
             number = -code
             if number == signal.SIGKILL:
