@@ -9,6 +9,10 @@ Children come from a forkserver (a small single-threaded process started once, w
 and this package already imported), which is safe to use from threads (Prefect's thread pool),
 unlike a plain ``fork`` of a threaded process, and costs a few milliseconds per file instead of the
 several hundred of a fresh ``spawn``. Where forkserver is missing (not POSIX) spawn is used.
+As with any forkserver or spawn use, a calling script must guard its entry point with
+``if __name__ == "__main__":`` (the server imports ``__main__`` once, so children do not).
+A daemonic caller (a Dask worker), which multiprocessing forbids children, gets the same
+isolation through a fresh interpreter (``subprocess``), at about a second per file.
 """
 
 from __future__ import annotations
