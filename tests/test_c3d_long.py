@@ -8,18 +8,18 @@ import pytest
 from mocap_core import CMU41, read_take, write_filled_c3d
 from mocap_core.io.c3d_points import header_frame_fields, read_block
 from mocap_core.io.c3d_precheck import BLOCK, read_layout
-from tests.conftest import SAMPLES
+from tests.conftest import SAMPLES, SHARED
 
 SOURCE = SAMPLES / "85_02.c3d"  # Intel floats, 41 points, 810 frames, no analog channels
 REPEATS = 128  # 103,680 frames
 
 
-def _long_copy(path, repeats=REPEATS):
+def _long_copy(path, repeats=REPEATS, source=SOURCE):
     """The source's frames tiled ``repeats`` times, with the frame count where the standard keeps it
     when it does not fit the header: header last frame 65535, TRIAL:ACTUAL_START/END_FIELD as two
     16-bit words each (what ezc3d and Vicon write)."""
-    layout = read_layout(SOURCE)
-    data = bytearray(SOURCE.read_bytes())
+    layout = read_layout(source)
+    data = bytearray(source.read_bytes())
     start = (layout.data_start - 1) * BLOCK
     block = bytes(data[start : start + layout.n_frames * layout.frame_bytes])
     n = layout.n_frames * repeats
@@ -85,3 +85,19 @@ def test_py_c3d_sees_every_frame_of_the_written_long_take(long_file):
 def test_a_short_take_keeps_its_count_in_the_header():
     layout = read_layout(SOURCE)
     assert layout.n_frames == 810 and layout.header_last < 65535
+
+
+def test_a_long_take_of_integer_data_is_read_and_written_as_floats(tmp_path):
+    source = SHARED / "c3d_zoo" / "c3dorg_AlbertoINT.c3d"  # Intel, integer data, 4921 frames, mm
+    if not source.exists():
+        pytest.skip("../shared/data/c3d_zoo is not present")
+    path = tmp_path / "long_int.c3d"
+    n = _long_copy(path, 14, source)
+    assert n > 65535
+    short, take = read_take(source), read_take(path)
+    assert take.n_frames == n
+    np.testing.assert_array_equal(take.positions[-4921:], short.positions)
+    write_filled_c3d(path, take, tmp_path / "out.c3d")
+    layout = read_layout(tmp_path / "out.c3d")
+    assert layout.is_float and layout.n_frames == n
+    np.testing.assert_allclose(read_take(tmp_path / "out.c3d", take.marker_set).positions, take.positions, atol=1e-3)
