@@ -46,6 +46,8 @@ VARIANTS = {
     # the full filler without one part
     "previous default (no rigid)": dict(rigid_bridging=False),
     "no self-validation": dict(self_validation=False),
+    "no error guides": dict(error_guides=False),
+    "+ prior model's estimate": dict(prior_estimator=True),
     "adaptive": {},
 }
 

@@ -58,7 +58,7 @@ def test_rigid_bridging_restores_a_head_marker_within_a_few_mm(liu_model, held_o
     def rmse(estimate):
         return rmse_per_marker(held_out.positions, estimate, removed)
 
-    rigid = rmse(rigid_bridge(gapped.positions))
+    rigid = rmse(rigid_bridge(gapped.positions)[0])
     gaussian = rmse(AdaptiveFiller(prior_model=liu_model, rigid_bridging=False).fill(gapped).take.positions)
     ours = rmse(AdaptiveFiller(prior_model=liu_model).fill(gapped).take.positions)
     assert rigid < 5.0 and rigid < 0.5 * gaussian, (rigid, gaussian)
@@ -173,3 +173,18 @@ def test_fill_keeps_its_promises_for_random_gaps(liu_model_small, sample_takes, 
         assert np.isnan(result.take.positions[result.unfilled]).all()
         assert not (result.filled & result.unfilled).any()
         np.testing.assert_array_equal(result.filled | result.unfilled, ~obs)
+
+
+def test_precision_form_em_and_covariance_form_em_agree(liu_model_small, sample_takes):
+    from mocap_core.kernels import gaussian, precision
+    from mocap_core.kernels.subspace import pattern_groups
+
+    gapped, _ = _gapped(sample_takes["85_02.c3d"], 10)
+    body, _, enough = liu_model_small.body_space_.body_poses(gapped, 4)
+    body = body[enough]
+    groups = pattern_groups(np.isnan(body))
+    prior = liu_model_small.body_space_.pose_prior
+    a = gaussian.fit_gaussian_map(body, prior, 200.0, n_iterations=4, groups=groups)
+    b = precision.fit_gaussian_map(body, prior, 200.0, n_iterations=4, groups=groups)
+    np.testing.assert_allclose(b.mean, a.mean, atol=1e-6)
+    np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-4 * np.abs(a.covariance).max())

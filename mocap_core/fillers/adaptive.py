@@ -30,8 +30,9 @@ import numpy as np
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import SplineInterpolationFiller
 from mocap_core.kernels.body_frame import to_world
-from mocap_core.kernels.ensemble import distance_bins, fit_error_model, validation_mask
-from mocap_core.kernels.gaussian import conditional, fit_gaussian_map
+from mocap_core.kernels.ensemble import distance_bins, fit_error_model, gap_ids, validation_mask
+from mocap_core.kernels.gaussian import conditional
+from mocap_core.kernels.precision import fit_gaussian_map
 from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
@@ -100,7 +101,10 @@ class AdaptiveFiller(BodyPoseFiller):
         n_donors: int = 6,
         rigid_step_s: float = 1 / 30,
         self_validation: bool = True,
-        validation_prior_s: float = 0.5,
+        validation_prior_gaps: float = 1.0,
+        warm_em_iterations: int = 3,
+        error_guides: bool = True,
+        prior_estimator: bool = False,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
@@ -117,7 +121,10 @@ class AdaptiveFiller(BodyPoseFiller):
         self.n_donors = n_donors
         self.rigid_step_s = rigid_step_s
         self.self_validation = self_validation
-        self.validation_prior_s = validation_prior_s
+        self.validation_prior_gaps = validation_prior_gaps
+        self.warm_em_iterations = warm_em_iterations
+        self.error_guides = error_guides
+        self.prior_estimator = prior_estimator
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
 
@@ -130,14 +137,17 @@ class AdaptiveFiller(BodyPoseFiller):
             self._fit_body_space(takes)
         return self
 
-    def _estimate(self, body: np.ndarray, model=None) -> tuple[np.ndarray, np.ndarray, object]:
+    def _estimate(self, body: np.ndarray, start=None) -> tuple[np.ndarray, np.ndarray, object]:
+        """Conditional estimates from the take's MAP Gaussian, fitted from the prior, or for
+        ``warm_em_iterations`` from ``start`` (the validation take's model: the same take with
+        more samples hidden, already close to the solution)."""
         groups = pattern_groups(np.isnan(body))
-        if model is not None:  # the take's fitted model, reused
-            completed, variance, _ = conditional(body, model, groups)
-            return completed, variance, model
         model = self.body_space_.pose_prior
         if self.use_take_statistics:
-            model = fit_gaussian_map(body, model, self.prior_frames, n_iterations=self.n_em_iterations, groups=groups)
+            iterations = self.n_em_iterations if start is None else self.warm_em_iterations
+            model = fit_gaussian_map(
+                body, model, self.prior_frames, n_iterations=iterations, groups=groups, start=start
+            )
         completed, variance, _ = conditional(body, model, groups)
         return completed, variance, model
 
@@ -155,53 +165,69 @@ class AdaptiveFiller(BodyPoseFiller):
             std = np.where(result.filled, std, np.nan)
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
-    def _estimators(self, take: Take, spread, model=None) -> tuple[np.ndarray, np.ndarray, object]:
+    def _estimators(self, take: Take, spread, start=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
         """(K, frames, markers, 3) estimates of every missing sample by each estimator (NaN
-        where it has none; the Gaussian first), the Gaussian's model std (frames, markers) and
-        its fitted pose model (``model``, if given, is used instead of fitting one)."""
-        world, std, model = self._gaussian_world(take, model)
-        out = [world]
+        where it has none; the Gaussian first), (K, frames, markers) each one's per-sample
+        guide to its error variance, the Gaussian's model std (frames, markers) and its fitted
+        pose model (EM from ``start`` if given, see ``_estimate``)."""
+        world, std, model = self._gaussian_world(take, start)
+        out, guide = [world], [std**2]
         if self.rigid_bridging:
             step = max(1, round(self.rigid_step_s * take.frame_rate))
-            out.append(rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step))
-        return np.stack(out), std, model
+            rigid, quality = rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step)
+            out.append(rigid)
+            guide.append(quality)
+            if self.prior_estimator and hasattr(self.prior_model, "as_global_pca"):
+                # the trained model's own estimate: what a marker never seen in the take has to go on
+                prior_fill = self.prior_model.as_global_pca().fill(take).take.positions
+                out.append(np.where(take.observed[..., None], np.nan, prior_fill))
+                guide.append(np.full(take.observed.shape, np.nan))
+        guide = np.stack(guide) if self.error_guides else np.full((len(out), *take.observed.shape), np.nan)
+        return np.stack(out), guide, std, model
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
         spread = distance_spread(take.positions) if self.rigid_bridging else None
-        estimates, std, _ = self._estimators(take, spread)
-        if len(estimates) == 1:
-            return estimates[0], std
-        if not self.self_validation:  # the later estimators, where they have an estimate, override
+        if not (self.rigid_bridging and self.self_validation):
+            estimates, _, std, _ = self._estimators(take, spread)
             world = estimates[0]
-            for other in estimates[1:]:
+            for other in estimates[1:]:  # the later estimators, where they have an estimate, override
                 world = np.where(np.isnan(other), world, other)
             return world, std
+        # Self-validation: hide more samples in gaps like the take's own, measure every
+        # estimator there, combine by the measured errors. The validation take's pose model never
+        # sees the samples it is scored on; the take's own EM starts from it.
         hidden = validation_mask(take.observed)
         check = take.with_missing(hidden)
+        checked, checked_guide, _, model = self._estimators(check, spread)
+        estimates, guide, std, _ = self._estimators(take, spread, model)
         t, i = np.nonzero(hidden)
-        errors = self._estimators(check, spread)[0][:, t, i] - take.positions[t, i]
         bins = distance_bins(check.observed, take.frame_rate)
-        errors_model = fit_error_model(errors, bins[t, i], i, take.n_markers, self.validation_prior_s * take.frame_rate)
+        errors = checked[:, t, i] - take.positions[t, i]
+        runs = gap_ids(hidden)[t, i]
+        errors_model = fit_error_model(
+            errors, bins[t, i], i, runs, checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps
+        )
         if errors_model is None:
             return estimates[0], std
         world = estimates[0].copy()
-        t, i = np.nonzero(~take.observed & take.observed.any(axis=0))
+        t, i = np.nonzero(~take.observed)
         bins = distance_bins(take.observed, take.frame_rate)
-        combined, variance = errors_model.combine(estimates[:, t, i], bins[t, i], i)
+        combined, variance = errors_model.combine(estimates[:, t, i], bins[t, i], i, guide[:, t, i])
         world[t, i] = combined
         std = std.copy()
         std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
-    def _gaussian_world(self, take: Take, model=None) -> tuple[np.ndarray, np.ndarray, object]:
+    def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""
         body, frames, enough = self._body_poses(take)
         n, m = take.n_frames, take.n_markers
         estimate = np.full_like(body, np.nan)
         variance = np.full_like(body, np.nan)
         rows = np.flatnonzero(enough)
+        model = None
         if len(rows):
-            completed, var, model = self._estimate(body[rows], model)
+            completed, var, model = self._estimate(body[rows], start)
             completed, scale = self._correct_borders(body[rows], completed, model, take.observed[rows])
             estimate[rows], variance[rows] = completed, var * scale
         world = to_world(estimate.reshape(n, m, 3), frames)

@@ -12,7 +12,8 @@ combine the estimators by their measured error covariance (after Tits et al. 201
    frames (the variance of a residual pinned at both borders grows like h), on a log scale.
 3. Error model of estimator e at a sample of marker i in bin b (per-axis variance):
    ``v_e(i, b) = c_e(b) * f_e(i)``: the pooled mean squared error of the bin, times the
-   marker's own mean ratio to it, shrunk to 1 with ``prior_samples`` pseudo samples. Bins
+   marker's own mean ratio to it (averaged per validation gap, since the errors within one
+   gap are one smooth curve), shrunk to 1 with ``prior_gaps`` pseudo gaps. Bins
    without validation samples take the nearest lower bin's value (errors grow with h).
 4. Combination: per bin the pooled correlation R_b of the estimators' normalised errors; at
    each sample, with S = diag(sqrt(v)), the minimum-variance unbiased weights
@@ -31,7 +32,16 @@ import numpy as np
 
 from mocap_core.take import gap_runs
 
+NON_NEGATIVE = True
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
+
+
+def gap_ids(mask: np.ndarray) -> np.ndarray:
+    """(frames, markers) id of the gap (run of True along frames, per marker) of every True
+    sample of ``mask``, counted in the order of ``np.nonzero`` over (marker, frame); -1 elsewhere."""
+    starts = mask & ~np.vstack([np.zeros((1, mask.shape[1]), dtype=bool), mask[:-1]])
+    order = np.cumsum(starts.T.ravel()).reshape(mask.shape[1], mask.shape[0]).T - 1
+    return np.where(mask, order, -1)
 
 
 def validation_mask(observed: np.ndarray) -> np.ndarray:
@@ -73,26 +83,35 @@ class ErrorModel:
     marker_factor: np.ndarray  # (K, markers)
     correlation: np.ndarray  # (bins, K, K)
     calibration: np.ndarray  # (bins,) combined variance factor
+    exponent: np.ndarray  # (K,) power of the per-sample guide
+    guide_centre: np.ndarray  # (K, bins) geometric mean of the guide per bin
 
-    def variances(self, bins: np.ndarray, markers: np.ndarray) -> np.ndarray:
+    def variances(self, bins: np.ndarray, markers: np.ndarray, guide: np.ndarray) -> np.ndarray:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
-        return self.bin_mse[:, bins] * self.marker_factor[:, markers]
+        return self.bin_mse[:, bins] * self.marker_factor[:, markers] * self._adjust(bins, guide)
 
-    def combine(self, estimates: np.ndarray, bins: np.ndarray, markers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``estimates`` (K, s, 3), NaN where an estimator has none -> (s, 3) combined
-        estimate and (s,) calibrated per-axis variance (NaN where no estimator has one)."""
+    def _adjust(self, bins: np.ndarray, guide: np.ndarray) -> np.ndarray:
+        rel = guide / self.guide_centre[:, bins]
+        return np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** self.exponent[:, None]
+
+    def combine(self, estimates, bins, markers, guide) -> tuple[np.ndarray, np.ndarray]:
+        """``estimates`` (K, s, 3), NaN where an estimator has none, and each estimator's
+        per-sample guide (K, s) -> (s, 3) combined estimate and (s,) calibrated per-axis
+        variance (NaN where no estimator has one)."""
         k = estimates.shape[0]
         available = ~np.isnan(estimates[..., 0])  # (K, s)
-        var = self.variances(bins, markers)
+        var = self.variances(bins, markers, guide)
         std = np.sqrt(np.where(available, var, 1e12))
         cov = self.correlation[bins] * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
         cov += 1e-9 * np.eye(k) * cov.diagonal(axis1=1, axis2=2).max(axis=1)[:, None, None]
         ones = np.ones((len(bins), k, 1))
         inv_one = np.linalg.solve(cov, ones)[..., 0]  # (s, K)
-        total = inv_one.sum(axis=1)
-        weight = inv_one / total[:, None]
+        weight = inv_one / inv_one.sum(axis=1)[:, None]
+        if NON_NEGATIVE:  # no extrapolation beyond the estimators (negative weights amplify misjudged correlations)
+            weight = np.maximum(weight, 0.0)
+            weight /= weight.sum(axis=1)[:, None]
         combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
-        variance = self.calibration[bins] / total
+        variance = self.calibration[bins] * np.einsum("sk,skl,sl->s", weight, cov, weight)
         none = ~available.any(axis=0)
         combined[none] = np.nan
         variance[none] = np.nan
@@ -111,10 +130,22 @@ def _fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 
 def fit_error_model(
-    errors: np.ndarray, bins: np.ndarray, markers: np.ndarray, n_markers: int, prior_samples: float
+    errors: np.ndarray,
+    bins: np.ndarray,
+    markers: np.ndarray,
+    runs: np.ndarray,
+    guide: np.ndarray,
+    n_markers: int,
+    prior_gaps: float,
 ) -> ErrorModel | None:
     """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
-    had none); None when there are no validation samples."""
+    had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
+    each estimator's per-sample guide to its error variance (``guide`` (K, s): the model
+    variance of the Gaussian, the donors' rigidity residual of the rigid fit; NaN = none).
+    None when there are no validation samples. The guide enters as ``(guide / its bin's
+    geometric mean) ** g``, g the within-bin regression slope of log squared error on log
+    guide (clipped to [0, 1]). A marker's factor averages its gaps (errors within one gap are
+    one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps."""
     k, s, _ = errors.shape
     n_bins = len(_BIN_EDGES_S) + 1
     if s == 0:
@@ -122,20 +153,41 @@ def fit_error_model(
     sq = (errors**2).mean(axis=2)  # per-axis squared error (K, s)
     bin_mse = np.ones((k, n_bins))
     factor = np.ones((k, n_markers))
+    exponent = np.zeros(k)
+    centre = np.ones((k, n_bins))
+    n_runs = int(runs.max()) + 1
+    run_marker = np.zeros(n_runs, dtype=np.int64)
+    run_marker[runs] = markers
     for e in range(k):
         ok = ~np.isnan(sq[e])
         if not ok.any():
             bin_mse[e] = 1e12
             continue
         counts = np.bincount(bins[ok], minlength=n_bins)
-        sums = np.bincount(bins[ok], weights=sq[e, ok], minlength=n_bins)
+        usable = ok & np.isfinite(guide[e]) & (guide[e] > 0)
+        if usable.sum() > 10:
+            log_q = np.log(guide[e, usable])
+            log_e = np.log(sq[e, usable] + 1e-6)
+            b_u = bins[usable]
+            n_u = np.maximum(np.bincount(b_u, minlength=n_bins), 1)
+            q_mean = np.bincount(b_u, weights=log_q, minlength=n_bins) / n_u
+            e_mean = np.bincount(b_u, weights=log_e, minlength=n_bins) / n_u
+            dq, de = log_q - q_mean[b_u], log_e - e_mean[b_u]
+            exponent[e] = float(np.clip((dq * de).sum() / max(float((dq * dq).sum()), 1e-12), 0.0, 1.0))
+            centre[e] = np.exp(_fill_empty_bins(q_mean, np.bincount(b_u, minlength=n_bins)))
+        partial = ErrorModel(bin_mse, factor, np.zeros((n_bins, k, k)), np.ones(n_bins), exponent, centre)
+        adjusted = sq[e, ok] / partial._adjust(bins[ok], guide[:, ok])[e]
+        sums = np.bincount(bins[ok], weights=adjusted, minlength=n_bins)
         bin_mse[e] = np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-6)
-        ratio = sq[e, ok] / bin_mse[e, bins[ok]]
-        m_sum = np.bincount(markers[ok], weights=ratio, minlength=n_markers)
-        m_count = np.bincount(markers[ok], minlength=n_markers)
-        factor[e] = (m_sum + prior_samples) / (m_count + prior_samples)
-    model = ErrorModel(bin_mse, factor, np.tile(np.eye(k), (n_bins, 1, 1)), np.ones(n_bins))
-    var = model.variances(bins, markers)  # (K, s)
+        ratio = adjusted / bin_mse[e, bins[ok]]
+        r_count = np.bincount(runs[ok], minlength=n_runs)
+        r_mean = np.bincount(runs[ok], weights=ratio, minlength=n_runs) / np.maximum(r_count, 1)
+        has = r_count > 0
+        m_sum = np.bincount(run_marker[has], weights=r_mean[has], minlength=n_markers)
+        m_count = np.bincount(run_marker[has], minlength=n_markers)
+        factor[e] = (m_sum + prior_gaps) / (m_count + prior_gaps)
+    model = ErrorModel(bin_mse, factor, np.tile(np.eye(k), (n_bins, 1, 1)), np.ones(n_bins), exponent, centre)
+    var = model.variances(bins, markers, guide)  # (K, s)
     z = errors / np.sqrt(var)[..., None]  # (K, s, 3)
     for b in range(n_bins):
         rows = (bins == b) & ~np.isnan(z[..., 0]).any(axis=0)
@@ -144,7 +196,7 @@ def fit_error_model(
             c = zz @ zz.T
             d = np.sqrt(np.diag(c))
             model.correlation[b] = 0.99 * c / np.outer(d, d) + 0.01 * np.eye(k)  # a little shrinkage: always PD
-    combined, variance = model.combine(np.zeros_like(errors) + errors, bins, markers)  # errors combine linearly
+    combined, variance = model.combine(errors, bins, markers, guide)  # errors combine linearly
     ok = ~np.isnan(variance)
     counts = np.bincount(bins[ok], minlength=n_bins)
     sums = np.bincount(bins[ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)

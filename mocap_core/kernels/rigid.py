@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 
 
-def distance_spread(positions: np.ndarray, max_frames: int = 400) -> np.ndarray:
+def distance_spread(positions: np.ndarray, max_frames: int = 200) -> np.ndarray:
     """(m, m) standard deviation of each marker pair's distance over the frames where both are
     seen (every k-th frame, at most about ``max_frames``); NaN for pairs never seen together."""
     p = positions[:: max(1, len(positions) // max_frames)]
@@ -82,9 +82,10 @@ def nearest_rotation(m: np.ndarray, n_iterations: int = 6) -> tuple[np.ndarray, 
     return x.transpose(2, 0, 1), ~bad & converged
 
 
-def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarray]:
+def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched: the rigid motion taking ``src`` (s, k, 3) to ``dst`` (s, k, 3) with weights
-    (s, k), applied to ``point`` (s, 3). Returns the moved points and which had >= 3 donors."""
+    (s, k), applied to ``point`` (s, 3). Returns the moved points, which had >= 3 donors, and
+    the weighted mean squared residual of the donors (how far from rigid they moved)."""
     total = weight.sum(axis=1)
     ok = ((weight > 0).sum(axis=1) >= 3) & (total > 0)
     w = weight / np.where(total > 0, total, 1.0)[:, None]
@@ -101,7 +102,8 @@ def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarr
         vt[:, 2] *= sign[:, None]
         rot[hard] = np.matmul(vt.transpose(0, 2, 1), u.transpose(0, 2, 1))  # R = V U^T
     moved = np.einsum("sij,sj->si", rot, point - c_src) + c_dst
-    return moved, ok & np.isfinite(moved).all(axis=1)
+    residual = np.einsum("sk,skc->s", w, (np.matmul(a, rot.transpose(0, 2, 1)) - b) ** 2)
+    return moved, ok & np.isfinite(moved).all(axis=1), residual
 
 
 def rigid_bridge(
@@ -110,18 +112,21 @@ def rigid_bridge(
     noise_mm: float = 1.0,
     spread: np.ndarray | None = None,
     step: int = 1,
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """(frames, markers, 3) rigid-body estimate of every missing sample (NaN elsewhere and
-    where no estimate can be made). ``positions`` has NaN where missing; ``spread`` is
+    where no estimate can be made), and (frames, markers) the donors' mean squared residual
+    from rigid motion plus ``noise_mm``^2 (a per-sample guide to the estimate's error
+    variance). ``positions`` has NaN where missing; ``spread`` is
     ``distance_spread`` of the take (computed here if not given). With ``step`` > 1 the fit is
     made at every ``step``-th frame of each gap and at its last frame, and interpolated
     linearly in between (the motion of a segment is smooth over a few frames)."""
     m = positions.shape[1]
     observed = ~np.isnan(positions[:, :, 0])
     out = np.full_like(positions, np.nan)
+    quality = np.full(observed.shape, np.nan)
     missing = ~observed & observed.any(axis=0)
     if not missing.any() or m < 4:
-        return out
+        return out, quality
     spread = distance_spread(positions) if spread is None else spread
     rank = np.where(np.isnan(spread), np.inf, spread)
     k = min(n_donors, m - 1)
@@ -134,7 +139,8 @@ def rigid_bridge(
     offset = t - start
     fitted = (offset % max(step, 1) == 0) | (t == end)
     tf, jf = t[fitted], i[fitted]
-    out[tf, jf] = _bridge_samples(positions, observed, tf, jf, last, following, donors, donor_w)
+    out[tf, jf], quality[tf, jf] = _bridge_samples(positions, observed, tf, jf, last, following, donors, donor_w)
+    quality[tf, jf] += noise_mm**2
     if step > 1:
         rest = ~fitted
         tr, jr = t[rest], i[rest]
@@ -144,25 +150,33 @@ def rigid_bridge(
         e_lo, e_hi = out[lo, jr], out[hi, jr]
         blend = (1 - alpha) * e_lo + alpha * e_hi
         out[tr, jr] = np.where(np.isnan(e_lo), e_hi, np.where(np.isnan(e_hi), e_lo, blend))
-    return out
+        q_lo, q_hi = quality[lo, jr], quality[hi, jr]
+        q_blend = (1 - alpha[:, 0]) * q_lo + alpha[:, 0] * q_hi
+        quality[tr, jr] = np.where(np.isnan(q_lo), q_hi, np.where(np.isnan(q_hi), q_lo, q_blend))
+    return out, quality
 
 
-def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w) -> np.ndarray:
-    """(s, 3) two-border rigid estimates of the missing samples (t, i)."""
+def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w) -> tuple[np.ndarray, np.ndarray]:
+    """(s, 3) two-border rigid estimates of the missing samples (t, i) and (s,) the blended
+    donor residuals."""
     d = donors[i]  # (s, k)
     filled = np.nan_to_num(positions)
-    estimates, valid = [], []
+    estimates, valid, residuals = [], [], []
     for border in (last[t, i], following[t, i]):
         has = border >= 0
         r = np.where(has, border, 0)
         w = donor_w[i] * observed[t[:, None], d] * observed[r[:, None], d] * has[:, None]
-        moved, ok = weighted_kabsch_apply(filled[r[:, None], d], filled[t[:, None], d], w, filled[r, i])
+        moved, ok, residual = weighted_kabsch_apply(filled[r[:, None], d], filled[t[:, None], d], w, filled[r, i])
         estimates.append(moved)
         valid.append(ok & has)
+        residuals.append(np.nan_to_num(residual))
     (e_before, e_after), (v_before, v_after) = estimates, valid
     b, a = last[t, i].astype(float), following[t, i].astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
         alpha = np.where(v_before & v_after, (t - b) / (a - b), np.where(v_after, 1.0, 0.0))
     estimate = (1 - alpha)[:, None] * np.nan_to_num(e_before) + alpha[:, None] * np.nan_to_num(e_after)
-    estimate[~(v_before | v_after)] = np.nan
-    return estimate
+    residual = (1 - alpha) * residuals[0] + alpha * residuals[1]
+    none = ~(v_before | v_after)
+    estimate[none] = np.nan
+    residual[none] = np.nan
+    return estimate, residual
