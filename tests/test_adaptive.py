@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 from mocap_core import CMU41, SplineInterpolationFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller, bridge_factor
+from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.ensemble import validation_mask
 from mocap_core.kernels.rigid import nearest_rotation, rigid_bridge
@@ -24,11 +25,12 @@ def test_adaptive_beats_the_peers_on_a_held_out_subject(n_missing, liu_model, he
         for name, f in {
             "adaptive": AdaptiveFiller(prior_model=liu_model),
             "trial-pca": TrialPCAFiller(),
+            "kalman": KalmanSmootherFiller(),
             "global-pca": liu_model.as_global_pca(),
             "liu2006": liu_model,
         }.items()
     }
-    assert score["adaptive"] < 0.8 * min(score["trial-pca"], score["global-pca"], score["liu2006"]), score
+    assert score["adaptive"] < 0.7 * min(v for k, v in score.items() if k != "adaptive"), score
 
 
 def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
@@ -188,3 +190,23 @@ def test_precision_form_em_and_covariance_form_em_agree(liu_model_small, sample_
     b = precision.fit_gaussian_map(body, prior, 200.0, n_iterations=4, groups=groups)
     np.testing.assert_allclose(b.mean, a.mean, atol=1e-6)
     np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-4 * np.abs(a.covariance).max())
+
+
+def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, held_out):
+    """Share of errors within 1 and 2 std against the 68 / 95 % of a calibrated Gaussian, for
+    the self-validated std and for the Gaussian model's own std (previous default)."""
+    gapped, removed = _gapped(held_out, 8)
+
+    def coverage(**params):
+        result = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
+        use = removed & result.filled
+        ratio = np.abs(result.take.positions - held_out.positions)[use] / result.std_mm[use][:, None]
+        return float((ratio <= 1).mean()), float((ratio <= 2).mean())
+
+    ours, model_std = coverage(), coverage(rigid_bridging=False)
+
+    def miss(c):
+        return abs(c[0] - 0.68) + abs(c[1] - 0.95)
+
+    assert 0.58 < ours[0] < 0.78 and ours[1] > 0.85, ours
+    assert miss(ours) < 0.5 * miss(model_std), (ours, model_std)

@@ -1,24 +1,38 @@
-"""The subject-adaptive filler: the take's own pose statistics with the trained model as a
-prior, continuity at gap borders, interpolation for very short gaps, and a standard
-deviation for every filled sample.
+"""The subject-adaptive filler: two estimators of every missing sample, the take's own pose
+Gaussian and rigid bridging from the take's near-rigid marker neighbourhoods, combined by
+their errors measured on the take itself; spline for very short gaps; a standard deviation
+for every filled sample.
 
-1. Poses go to the body frame (as for Liu & McMillan).
-2. A full-covariance Gaussian of the take's poses is fitted by EM with its missing samples
-   handled exactly (no frame need be complete); the trained model's mean and covariance are
-   a conjugate prior worth ``prior_frames`` frames, so a short or sparsely observed take
-   leans on training while a long take speaks for itself.
-3. Each missing sample gets its conditional mean given the observed markers of its frame.
-4. Continuity: at the observed frames bordering each gap the same estimate is made as if the
-   marker were missing there; the residuals on both sides are interpolated across the gap
-   (held at a take's ends) and added, so the estimate meets the observed trajectory. In
-   frames where more than ``border_max_missing_share`` (30 %) of the markers are missing the
-   border residuals were found (by LOSO) to mislead, and no correction is made there.
-5. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
-6. Each filled sample's standard deviation (mm, per axis) is the conditional one, scaled by
-   how much the model's variance understates its errors at this take's border samples, and
-   shrunk near the gap borders as for a random-walk residual pinned there
-   (``residual_time_s``), times ``std_inflation`` (1.6, set by leave-one-subject-out on the
-   development data so that about 68 % of errors fall within one deviation).
+1. Gaussian estimator. Poses go to the body frame (as for Liu & McMillan). A full-covariance
+   Gaussian of the take's poses is fitted by EM with its missing samples handled exactly (no
+   frame need be complete; ``kernels.precision``); the trained model's mean and covariance
+   are a conjugate prior worth ``prior_frames`` frames, so a short or sparsely observed take
+   leans on training while a long take speaks for itself. Each missing sample gets its
+   conditional mean given the observed markers of its frame. Continuity: at the observed
+   frames bordering each gap the same estimate is made as if the marker were missing there;
+   the residuals on both sides are interpolated across the gap and added (not in frames
+   with more than ``border_max_missing_share`` of the markers missing, where LOSO found them
+   misleading). Its model std: the conditional one, scaled by how much the model understates
+   its errors at the border samples, shrunk near the borders as for a random-walk residual
+   pinned there (``residual_time_s``), times ``std_inflation``.
+2. Rigid bridging (``kernels.rigid``): each marker's ``n_donors`` markers whose distance to it
+   varies least over the take (head band, pelvis, shoe, ...) carry it across the gap by the
+   weighted least-squares rigid motion from each gap border, blended in time: what Vicon's
+   and Qualisys' rigid-body fill do, with the clusters learnt from the take.
+3. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's own gap pattern,
+   shifted in time, hides observed samples; both estimators fill that validation take; their
+   errors, binned by distance from the gap borders, per marker and against each estimator's
+   per-sample guide (the Gaussian's model variance, the donors' rigidity residual), give an
+   error model; the estimates are combined with the minimum-variance weights of the measured
+   error covariance, and the reported std is the combination's, calibrated on the validation
+   errors. The take's EM starts from the validation take's model (``warm_em_iterations``).
+   Markers never observed in the take have no validation samples and no rigid estimate: they
+   get the Gaussian estimate, with the std of the validation's farthest-from-border bin.
+4. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
+
+Switches for the ablation: ``use_take_statistics``, ``border_correction``, ``rigid_bridging``,
+``self_validation`` (off: rigid where it has an estimate, else Gaussian), ``error_guides``,
+``prior_estimator`` (the prior model's global-PCA estimate as a third member; off: LOSO mixed).
 """
 
 from __future__ import annotations
