@@ -125,3 +125,21 @@ def test_a_daemonic_caller_gets_the_same_isolation_through_a_subprocess(monkeypa
         read_take_isolated(crashing_copy, CMU41)
     with pytest.raises(C3DError, match=r"slow\.c3d: the C3D reader took longer than 0\.5 s"):
         run_isolated(time.sleep, (30,), "slow.c3d", 0.5, None)
+
+
+def test_children_do_not_rerun_the_callers_main_script(tmp_path):
+    # A script without a __main__ guard (and whose imports may be slow, like a Prefect flow's)
+    # must not be re-run in every child, as multiprocessing's forkserver would by default.
+    import subprocess
+    import sys
+
+    runs = tmp_path / "runs.txt"
+    script = tmp_path / "script.py"
+    script.write_text(
+        "from mocap_core.io.isolated import read_take_isolated\n"
+        f"open({str(runs)!r}, 'a').write('x')\n"
+        f"print(sum(read_take_isolated({str(GOOD)!r}).n_frames for _ in range(3)))\n"
+    )
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["2430"] and runs.read_text() == "x"

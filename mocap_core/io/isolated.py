@@ -9,8 +9,8 @@ Children come from a forkserver (a small single-threaded process started once, w
 and this package already imported), which is safe to use from threads (Prefect's thread pool),
 unlike a plain ``fork`` of a threaded process, and costs a few milliseconds per file instead of the
 several hundred of a fresh ``spawn``. Where forkserver is missing (not POSIX) spawn is used.
-As with any forkserver or spawn use, a calling script must guard its entry point with
-``if __name__ == "__main__":`` (the server imports ``__main__`` once, so children do not).
+Children do not re-run the caller's ``__main__`` (see isolated_process.py), so a calling
+script needs no ``if __name__ == "__main__":`` guard and its imports cost nothing per file.
 A daemonic caller (a Dask worker), which multiprocessing forbids children, gets the same
 isolation through a fresh interpreter (``subprocess``), at about a second per file.
 """
@@ -29,6 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from mocap_core.io.c3d import C3DError, marker_labels, read_take, read_takes_by_subject, write_filled_c3d
+from mocap_core.io.isolated_process import process_class
 from mocap_core.markerset import MarkerSet
 from mocap_core.take import Take
 
@@ -46,8 +47,7 @@ def _get_context():
         if _context is None:
             if "forkserver" in multiprocessing.get_all_start_methods():
                 ctx = multiprocessing.get_context("forkserver")
-                # "__main__" first, as multiprocessing does by default: children then skip re-running it.
-                ctx.set_forkserver_preload(["__main__", "ezc3d", "mocap_core.io.isolated"])
+                ctx.set_forkserver_preload(["ezc3d", "mocap_core.io.isolated"])
             else:
                 ctx = multiprocessing.get_context("spawn")
             _context = ctx
@@ -99,7 +99,7 @@ def _in_forkserver(function: Callable, args: tuple, timeout_s: float, memory_cap
     """(message or None, exit code); None for the message when the time limit stopped the child."""
     ctx = _get_context()
     receiver, sender = ctx.Pipe(duplex=False)
-    process = ctx.Process(target=_child, args=(sender, function, args, os.getcwd(), memory_cap), daemon=True)
+    process = process_class(ctx)(target=_child, args=(sender, function, args, os.getcwd(), memory_cap), daemon=True)
     message = None
     try:
         process.start()
