@@ -7,8 +7,9 @@ cap; a crash, a kill by timeout or a memory error becomes one ``C3DError("<path>
 
 Children come from a forkserver (a small single-threaded process started once, with numpy, ezc3d
 and this package already imported), which is safe to use from threads (Prefect's thread pool),
-unlike a plain ``fork`` of a threaded process, and costs a few milliseconds per file instead of the
-several hundred of a fresh ``spawn``. Where forkserver is missing (not POSIX) spawn is used.
+unlike a plain ``fork`` of a threaded process. Measured on the 2-core test machine: about 6 ms
+per call for the child itself, 20-60 ms more per file than an in-process read (a fresh child reads
+with cold caches), against seconds for ``spawn``. Where forkserver is missing, spawn is used.
 Children do not re-run the caller's ``__main__`` (see isolated_process.py), so a calling
 script needs no ``if __name__ == "__main__":`` guard and its imports cost nothing per file.
 A daemonic caller (a Dask worker), which multiprocessing forbids children, gets the same
