@@ -10,34 +10,49 @@ from pathlib import Path
 
 from mocap_core.fill_report import gap_report
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
-from mocap_core.fillers.registry import METHODS, build_methods
+from mocap_core.fillers.parameters import coerce_params, parse_assignments, parse_int_list
+from mocap_core.fillers.registry import METHODS, build_methods, check_settings, filler_settings
 from mocap_core.io.c3d import C3DError, read_take, write_filled_c3d
 from mocap_core.io.files import atomic_write
+from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import save_model
 from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
 from mocap_core.take import MIN_SEEN_MARKER_SHARE, Take, gap_runs
-from mocap_fill.inputs import expand_inputs, resolve_marker_set
+from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
 
 
-def _parse_params(items: list[str]) -> dict:
-    defaults = LiuMcMillanFiller().get_params()
-    params = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or key not in defaults:
-            raise ValueError(f"--param {item!r}: expected KEY=VALUE with KEY one of {', '.join(sorted(defaults))}")
-        params[key] = type(defaults[key])(text)
+def training_params(items: list[str], seed: int | None) -> dict:
+    """``--param`` and ``--seed`` of ``train``, checked against liu2006's hyper-parameters."""
+    params = coerce_params("liu2006 training", LiuMcMillanFiller().get_params(), parse_assignments(items))
+    if seed is not None:
+        if "seed" in params and params["seed"] != seed:
+            raise ValueError(f"--seed {seed} and --param seed={params['seed']} disagree")
+        params["seed"] = seed
     return params
 
 
+def fill_settings(method: str, items: list[str], max_std_mm: float | None) -> dict:
+    """``--set`` and ``--max-std-mm`` of ``fill``, checked against the method's fill-time settings."""
+    given: dict[str, object] = dict(parse_assignments(items, "--set"))
+    if max_std_mm is not None:
+        given["max_std_mm"] = max_std_mm
+    try:
+        return check_settings(method, given)
+    except ValueError as exc:
+        if max_std_mm is not None and "max_std_mm" in str(exc).split(";")[0]:
+            raise ValueError(f"--max-std-mm: method {method} gives no uncertainty; use adaptive") from None
+        raise
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    params = training_params(args.param, args.seed)  # bad settings fail before any file is read
     files = expand_inputs(args.inputs)
     marker_set = resolve_marker_set(args.marker_set, files)
     takes = [read_take(f, marker_set) for f in files]
     t0 = time.perf_counter()
-    model = LiuMcMillanFiller(seed=args.seed, **_parse_params(args.param)).fit(takes)
+    model = LiuMcMillanFiller(**params).fit(takes)
     seconds = time.perf_counter() - t0
     save_model(model, args.out)
     print(
@@ -57,36 +72,44 @@ def _check_markers(take: Take, path: Path) -> None:
 
 
 def cmd_fill(args: argparse.Namespace) -> int:
-    files = expand_inputs(args.inputs)
-    params = {"max_std_mm": args.max_std_mm} if args.max_std_mm is not None else {}
-    methods, marker_set = build_methods([args.method], args.model, params)
+    pairs = inputs_with_outputs(args.inputs)
+    settings = fill_settings(args.method, args.set, args.max_std_mm)
+    methods, marker_set = build_methods([args.method], args.model, {args.method: settings})
     filler = methods[args.method]
+    run_record = {"method": filler.method, "settings": filler_settings(filler)}
     out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
     failures = 0
-    for path in files:
-        suffix = {"trc": ".trc", "parquet": ".parquet"}.get(args.format, path.suffix)
-        target = out_dir / (path.stem + suffix)
-        try:
-            if target.resolve() == path.resolve():
-                raise C3DError(f"{path}: refusing to write over the input file")
-            take = read_take(path, marker_set or _marker_set_option(args.marker_set, path))
-            _check_markers(take, path)
-            result = filler.fill(take)
-            if args.format == "trc":
-                write_trc(result.take, target)
-            elif args.format == "parquet":
-                write_result_parquet(take, result, target)
-            else:
-                write_filled_c3d(path, result.take, target)
-            report = json.dumps(gap_report(take, result), indent=1)
-            atomic_write(out_dir / f"{path.stem}.fill.json", lambda tmp, text=report: tmp.write_text(text))
-        except (C3DError, ValueError, OSError) as exc:
-            failures += 1
-            print(f"mocap-fill: {exc}", file=sys.stderr)
-            continue
-        print(f"{path.name}: filled {result.n_filled} samples, {result.n_unfilled} left missing -> {target}")
+    claimed: dict[Path, Path] = {}
+    with folder_lock(out_dir, timeout_s=args.lock_timeout_s):
+        remove_stale_parts(out_dir)  # left by a killed run; no other job writes here now
+        for path, relative in pairs:
+            suffix = {"trc": ".trc", "parquet": ".parquet"}.get(args.format, path.suffix)
+            target = out_dir / relative.with_suffix(suffix)
+            try:
+                if target.resolve() == path.resolve():
+                    raise C3DError(f"{path}: refusing to write over the input file")
+                if target in claimed:
+                    raise C3DError(f"{path}: its output {target} is already taken by {claimed[target]}; skipped")
+                claimed[target] = path
+                take = read_take(path, marker_set or _marker_set_option(args.marker_set, path))
+                _check_markers(take, path)
+                result = filler.fill(take)
+                if args.format == "trc":
+                    write_trc(result.take, target)
+                elif args.format == "parquet":
+                    write_result_parquet(take, result, target)
+                else:
+                    write_filled_c3d(path, result.take, target)
+                report = json.dumps(gap_report(take, result) | run_record, indent=1)
+                atomic_write(target.with_suffix(".fill.json"), lambda tmp, text=report: tmp.write_text(text))
+            except (C3DError, ValueError, OSError) as exc:
+                failures += 1
+                print(f"mocap-fill: {exc}", file=sys.stderr)
+                continue
+            print(f"{path.name}: filled {result.n_filled} samples, {result.n_unfilled} left missing -> {target}")
     if failures:
-        print(f"mocap-fill: {failures} of {len(files)} inputs failed", file=sys.stderr)
+        print(f"mocap-fill: {failures} of {len(pairs)} inputs failed", file=sys.stderr)
         return 1
     return 0
 
@@ -127,13 +150,6 @@ def cmd_info(args: argparse.Namespace) -> int:
     return 1 if failures else 0
 
 
-def _int_list(text: str) -> list[int]:
-    try:
-        return [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ValueError(f"{text!r} is not a comma-separated list of integers") from None
-
-
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from mocap_core.evaluation.runner import run_evaluation
 
@@ -142,9 +158,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         expand_inputs(args.inputs),
         args.model,
         [m.strip() for m in args.methods.split(",") if m.strip()],
-        _int_list(args.missing),
-        _int_list(args.seeds),
+        parse_int_list(args.missing),
+        parse_int_list(args.seeds),
         report,
+        settings=_per_method(args.set),
     )
     rows = results["scenarios"]["protocol"]
     print("RMSE mm per missing marker | " + " | ".join(rows))
@@ -152,6 +169,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(f"{method:<26} | " + " | ".join(f"{rows[n][method]['rmse_mm']:.1f}" for n in rows))
     print(f"report: {report / 'report.md'}")
     return 0
+
+
+def _per_method(items: list[str]) -> dict[str, dict[str, str]]:
+    """``--set METHOD.KEY=VALUE`` -> {METHOD: {KEY: VALUE}}."""
+    out: dict[str, dict[str, str]] = {}
+    for key, value in parse_assignments(items, "--set").items():
+        method, dot, name = key.partition(".")
+        if not dot:
+            raise ValueError(f"--set {key}={value}: expected METHOD.KEY=VALUE, e.g. adaptive.prior_frames=500")
+        out.setdefault(method, {})[name] = value
+    return out
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -172,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("inputs", nargs="+", metavar="FILES_OR_DIRS")
     train.add_argument("--out", required=True, metavar="MODEL_DIR")
     train.add_argument("--marker-set", default="cmu41", help="cmu41, infer, or a JSON file {name, labels}")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     train.add_argument("--param", action="append", default=[], metavar="KEY=VALUE", help="a hyper-parameter")
     train.set_defaults(func=cmd_train)
 
@@ -187,7 +215,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="adaptive: leave samples whose estimated standard deviation exceeds this missing",
     )
+    fill.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="a fill-time setting of the method"
+    )
     fill.add_argument("--format", choices=("c3d", "trc", "parquet"), default="c3d")
+    fill.add_argument(
+        "--lock-timeout-s", type=float, default=60.0, help="wait this long for another fill writing to OUT_DIR"
+    )
     fill.add_argument(
         "--marker-set", default="file", help="spline/linear without --model: file (all its points), cmu41, ..."
     )
@@ -205,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--missing", default="5,8,10,15,20")
     evaluate.add_argument("--seeds", default="0,1,2")
     evaluate.add_argument("--report", required=True, metavar="REPORT_DIR")
+    evaluate.add_argument("--set", action="append", default=[], metavar="METHOD.KEY=VALUE", help="a fill-time setting")
     evaluate.set_defaults(func=cmd_evaluate)
 
     try:

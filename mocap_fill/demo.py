@@ -5,10 +5,9 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from mocap_core import CMU41, GlobalPCAFiller, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller
+from mocap_core import CMU41, LiuMcMillanFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.fillers.registry import METHODS, build_filler
 from mocap_core.io.c3d import read_take, write_filled_c3d
 from mocap_core.io.model_store import save_model
 
@@ -29,14 +28,7 @@ def run_demo(workdir: Path, seed: int = 0) -> dict[str, dict[int, float]]:
         f"{time.perf_counter() - t0:.1f} s: {model.n_segments_} segments, {model.n_local_models_} local models"
     )
     save_model(model, workdir / "model")
-    methods = {
-        "adaptive": AdaptiveFiller(prior_model=model),
-        "liu2006": model,
-        "global-pca": GlobalPCAFiller(model.global_variance).fit(train),
-        "trial-pca": TrialPCAFiller(),
-        "spline": SplineInterpolationFiller(),
-        "linear": LinearInterpolationFiller(),
-    }
+    methods = {name: build_filler(name, model) for name in METHODS}
     table: dict[str, dict[int, float]] = {name: {} for name in methods}
     for n in MISSING:
         removed = window_gaps(truth.n_frames, truth.n_markers, n, round(truth.frame_rate), seed) & truth.observed
@@ -65,16 +57,17 @@ def run_pipeline_demo(workdir: Path, seed: int = 0) -> dict:
 
     settings.configure(workdir / "state")
     from pipelines import flows
+    from pipelines.manifest import Entry, write_manifest
 
-    rows = ["take_id,subject,description,path,sha256,split,marker_set"]
-    for name, subject, split in (
-        ("02_05.c3d", "cmu-02", "train"),
-        ("85_02.c3d", "cmu-85", "train"),
-        (TEST_FILE, "cmu-basketball", "test"),
-    ):
-        rows.append(f"{Path(name).stem},{subject},bundled sample,{name},{file_sha256(SAMPLES / name)},{split},cmu41")
-    manifest = workdir / "samples_manifest.csv"
-    manifest.write_text(f"# data_root: {SAMPLES}\n" + "\n".join(rows) + "\n")
+    entries = [
+        Entry(Path(name).stem, subject, "bundled sample", name, file_sha256(SAMPLES / name), split, "cmu41")
+        for name, subject, split in (
+            ("02_05.c3d", "cmu-02", "train"),
+            ("85_02.c3d", "cmu-85", "train"),
+            (TEST_FILE, "cmu-basketball", "test"),
+        )
+    ]
+    manifest = write_manifest(workdir / "samples_manifest.csv", entries, data_root=SAMPLES)
     trained = flows.train_flow([str(manifest)], str(workdir / "state" / "store"), missing=list(MISSING), seeds=[seed])
     print(
         f"pipeline: model version {trained['version']} is {trained['alias']} "

@@ -11,19 +11,25 @@ from mocap_core.markerset import BUILTIN_MARKER_SETS, MarkerSet, builtin_marker_
 
 def expand_inputs(items: list[str]) -> list[Path]:
     """Files as given, directories as their *.c3d files (recursively, sorted)."""
-    paths: list[Path] = []
+    return [path for path, _ in inputs_with_outputs(items)]
+
+
+def inputs_with_outputs(items: list[str]) -> list[tuple[Path, Path]]:
+    """(input file, its output path relative to the output folder): a folder's files keep
+    their place in its tree, a file given by name keeps its name."""
+    pairs: list[tuple[Path, Path]] = []
     for item in items:
         path = Path(item)
         if path.is_dir():
             found = sorted(p for p in path.rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
             if not found:
                 raise ValueError(f"{path}: no .c3d files in this folder")
-            paths.extend(found)
+            pairs.extend((p, p.relative_to(path)) for p in found)
         elif path.exists():
-            paths.append(path)
+            pairs.append((path, Path(path.name)))
         else:
             raise ValueError(f"{path}: no such file or folder")
-    return paths
+    return pairs
 
 
 def resolve_marker_set(spec: str, files: list[Path]) -> MarkerSet:

@@ -9,7 +9,9 @@ import subprocess
 import sys
 import time
 import urllib.request
+from pathlib import Path
 
+from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from pipelines import settings
 
 
@@ -27,7 +29,7 @@ def _store(args) -> str:
 def run_pipeline(args: argparse.Namespace) -> int:
     settings.configure(args.home)
     flows = _flows()
-    params = _params(args.param) if getattr(args, "param", None) else {}
+    params = parse_assignments(getattr(args, "param", None) or [])
     if args.step == "ingest":
         out = [flows.ingest_flow(m, _store(args), args.data_root) for m in args.manifests]
         result = [row for rows in out for row in rows]
@@ -36,9 +38,10 @@ def run_pipeline(args: argparse.Namespace) -> int:
             args.manifests,
             _store(args),
             params=params,
-            missing=_ints(args.missing),
-            seeds=_ints(args.seeds),
+            missing=parse_int_list(args.missing),
+            seeds=parse_int_list(args.seeds),
             data_root=args.data_root,
+            fill_settings={"adaptive": parse_assignments(args.set, "--set")} if args.set else None,
         )
     elif args.step == "fill":
         flow = flows.fill_flow
@@ -46,30 +49,15 @@ def run_pipeline(args: argparse.Namespace) -> int:
             from prefect_dask import DaskTaskRunner
 
             flow = flow.with_options(task_runner=DaskTaskRunner(address=args.dask_address))
-        result = flow(args.inbox, args.outbox, args.model)
+        result = flow(
+            args.inbox, args.outbox, args.model, method=args.method, settings=parse_assignments(args.set, "--set")
+        )
     else:
         result = flows.retrain_flow(args.inbox, args.manifests, _store(args), params=params)
     print(json.dumps(result, indent=1, default=str))
     if isinstance(result, list) and any(r.get("status") == "rejected" for r in result):
         return 1
     return 0
-
-
-def _ints(text: str) -> list[int]:
-    return [int(x) for x in text.split(",") if x.strip()]
-
-
-def _params(items: list[str]) -> dict:
-    from mocap_core.fillers.liu2006 import LiuMcMillanFiller
-
-    defaults = LiuMcMillanFiller().get_params()
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        if key not in defaults:
-            raise ValueError(f"--param {item!r}: unknown hyper-parameter {key!r}")
-        out[key] = type(defaults[key])(value)
-    return out
 
 
 def _wait_for(url: str, seconds: float) -> None:
@@ -88,17 +76,30 @@ def deployments(args: argparse.Namespace) -> list:
     flows = _flows()
     from prefect.schedules import Cron
 
+    from mocap_core.fillers.registry import check_settings
+
+    def absolute(path: str | None) -> str | None:  # a worker may start in another folder
+        return str(Path(path).resolve()) if path else None
+
+    fill_settings = parse_assignments(args.set, "--set")
+    check_settings(args.method, fill_settings)  # refuse a bad setting now, not at the first tick
     cleanup = flows.fill_flow.to_deployment(
         name="nightly-cleanup",
-        parameters={"inbox": args.inbox, "outbox": args.outbox, "model_dir": args.model},
+        parameters={
+            "inbox": absolute(args.inbox),
+            "outbox": absolute(args.outbox),
+            "model_dir": absolute(args.model),
+            "method": args.method,
+            "settings": fill_settings,
+        },
         schedules=[Cron(args.cron, timezone="UTC")],
     )
     retrain = flows.retrain_flow.to_deployment(
         name="retrain-new-subjects",
         parameters={
-            "training_inbox": args.training_inbox,
-            "manifest_paths": args.manifests,
-            "store_root": _store(args),
+            "training_inbox": absolute(args.training_inbox),
+            "manifest_paths": [absolute(m) for m in args.manifests],
+            "store_root": absolute(_store(args)),
         },
         schedules=[Cron(args.retrain_cron, timezone="UTC")],
     )
@@ -161,11 +162,13 @@ def add_commands(sub) -> None:
     train.add_argument("--missing", default="5,10")
     train.add_argument("--seeds", default="0")
     train.add_argument("--param", action="append", default=[], metavar="KEY=VALUE")
+    train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="adaptive fill-time setting")
     fill = steps.add_parser("fill", parents=[common], help="bulk fill an inbox folder with the champion")
     fill.add_argument("--inbox", required=True)
     fill.add_argument("--outbox", required=True)
     fill.add_argument("--model", default=None, help="a model directory instead of the registry's champion")
     fill.add_argument("--dask-address", default=None, help="tcp://host:port of an existing Dask scheduler")
+    _fill_options(fill)
     retrain = steps.add_parser("retrain", parents=[common], help="retrain with takes from a training inbox")
     retrain.add_argument("--inbox", required=True)
     retrain.add_argument("manifests", nargs="+")
@@ -183,9 +186,17 @@ def add_commands(sub) -> None:
     schedule.add_argument("--cron", default="0 2 * * *", help="nightly cleanup, UTC")
     schedule.add_argument("--retrain-cron", default="0 4 * * 0", help="retrain, UTC")
     schedule.add_argument("--port", type=int, default=4200)
+    _fill_options(schedule)
     schedule.set_defaults(func=run_schedule)
 
     ui = sub.add_parser("ui", help="open the MLflow UI on the local store")
     ui.add_argument("--home", default=None)
     ui.add_argument("--port", type=int, default=5000)
     ui.set_defaults(func=run_ui)
+
+
+def _fill_options(parser) -> None:
+    from mocap_core.fillers.registry import METHODS
+
+    parser.add_argument("--method", choices=METHODS, default="adaptive")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fill-time setting")

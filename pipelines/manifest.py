@@ -9,15 +9,19 @@ URL (file://, http://, https://), fetched once into a local cache and verified.
 from __future__ import annotations
 
 import csv
+import io
+import re
 import shutil
 import urllib.parse
 import urllib.request
 from dataclasses import dataclass
 from pathlib import Path
 
-from mocap_core.io.files import file_sha256
+from mocap_core.io.files import atomic_write, file_sha256
 
 COLUMNS = ("take_id", "subject", "description", "path", "sha256", "split", "marker_set")
+# take_id and subject name files and folders of the store: one plain path component each.
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
 
 
 class ManifestError(ValueError):
@@ -66,7 +70,15 @@ def read_manifest(path: str | Path) -> Manifest:
     for number, row in enumerate(rows, 2):
         if row["split"] not in ("train", "test"):
             raise ManifestError(f"{path}: line {number}: split must be train or test, not {row['split']!r}")
-        entries.append(Entry(**{c: (row[c] or "").strip() for c in COLUMNS}))
+        entry = Entry(**{c: (row[c] or "").strip() for c in COLUMNS})
+        for column in ("take_id", "subject"):
+            value = getattr(entry, column)
+            if not _NAME.match(value):
+                raise ManifestError(
+                    f"{path}: line {number}: {column} {value!r} must be letters, digits, '.', '_' or '-' "
+                    "(it names a file in the store)"
+                )
+        entries.append(entry)
     ids = [e.take_id for e in entries]
     if len(set(ids)) != len(ids):
         raise ManifestError(f"{path}: duplicate take ids")
@@ -111,3 +123,17 @@ def resolve_entry(entry: Entry, data_root: Path | None, cache: Path) -> Path:
     if actual != entry.sha256:
         raise ManifestError(f"{entry.take_id}: {path} has sha256 {actual}, the manifest expects {entry.sha256}")
     return path
+
+
+def write_manifest(path: str | Path, entries: list[Entry], data_root: str | Path | None = None) -> Path:
+    """Write ``entries`` as a manifest (atomically), with an absolute ``data_root`` line."""
+    buffer = io.StringIO()
+    if data_root is not None:
+        buffer.write(f"# data_root: {Path(data_root).resolve()}\n")
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for entry in entries:
+        writer.writerow([getattr(entry, column) for column in COLUMNS])
+    text = buffer.getvalue()
+    atomic_write(Path(path), lambda tmp: tmp.write_text(text))
+    return Path(path)

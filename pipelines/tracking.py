@@ -6,6 +6,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from pipelines import settings
 
@@ -24,14 +25,16 @@ def start_experiment():
 
 
 def flat_metrics(results: dict) -> dict[str, float]:
-    """MLflow metric names from an evaluation result: rmse_mm.<method>.<scenario>."""
+    """MLflow metric names from an evaluation result: rmse_mm.<method>.<group>.<scenario>, the
+    group left out where it is the scenario's own name (S1, S2)."""
     out = {}
     for group, rows in results["scenarios"].items():
         for label, cells in rows.items():
             key = label.replace("=", "").replace(" ", "").replace(".", "p")
             for method, cell in cells.items():
                 if np.isfinite(cell["rmse_mm"]):
-                    out[f"rmse_mm.{method}.{group}.{key}"] = cell["rmse_mm"]
+                    name = key if key == group else f"{group}.{key}"
+                    out[f"rmse_mm.{method}.{name}"] = cell["rmse_mm"]
     return out
 
 
@@ -46,14 +49,43 @@ def log_model_version(model_dir: Path, run_id: str) -> str:
     import mlflow
 
     mlflow.log_artifacts(str(model_dir), "mocap_model")  # plain files, for the fill flow to download
+    example, signature = _example_and_signature(model_dir)
     info = mlflow.pyfunc.log_model(
         name="model",
         python_model=str(Path(__file__).with_name("pyfunc_model.py")),  # models from code: no pickle
         artifacts={"model_dir": str(model_dir)},
         pip_requirements=["mocap-fill"],
+        signature=signature,
+        input_example=(example, {"frame_rate": 120.0}),
     )
     version = mlflow.register_model(info.model_uri, REGISTERED_MODEL)
     return str(version.version)
+
+
+def _example_and_signature(model_dir: Path):
+    """A real input (the model's mean pose for six frames, one marker missing in two) and the
+    signature inferred from it and its filled output, with the parameters predict accepts.
+    The input columns are not enforced: a marker column read from Parquet is categorical,
+    which MLflow's schema check refuses; ``predict`` checks the columns itself."""
+    from mlflow.models import ModelSignature, infer_signature
+
+    from mocap_core.fillers.registry import build_filler, fill_time_defaults
+    from mocap_core.io.model_store import load_model
+    from pipelines.pyfunc_model import filled_frame, take_from_frame
+
+    model = load_model(model_dir)
+    pose = model.body_space_.pose_prior.mean.reshape(-1, 3)
+    labels = list(model.marker_set_.labels)
+    rows = [(f, label, *xyz) for f in range(6) for label, xyz in zip(labels, pose, strict=True)]
+    example = pd.DataFrame(rows, columns=["frame", "marker", "x", "y", "z"])
+    example.loc[(example["marker"] == labels[-1]) & example["frame"].isin([2, 3]), ["x", "y", "z"]] = np.nan
+    frames, take = take_from_frame(example, model.marker_set_, 120.0)
+    output = filled_frame(frames, build_filler("adaptive", model).fill(take))
+    # frame_rate 0 means "read it from the time_s column": MLflow fills in defaults, so a
+    # non-zero default would be a silent frame rate.
+    params = {"frame_rate": 0.0} | {k: v for k, v in fill_time_defaults("adaptive").items() if v is not None}
+    inferred = infer_signature(example, output, params=params)
+    return example, ModelSignature(inputs=None, outputs=inferred.outputs, params=inferred.params)
 
 
 def champion_model_dir() -> tuple[str, Path] | None:

@@ -116,4 +116,38 @@ def test_uncertain_samples_can_be_left_missing(model_dir, gapped_file, tmp_path,
 def test_fill_refuses_a_take_of_another_marker_set(model_dir, tmp_path, capsys):
     path = SHARED / "c3d_zoo" / "btk_Eb015pi_pc_int.c3d"  # none of the 41 CMU markers
     assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir)]) == 1
-    assert "lacks" in capsys.readouterr().err and not list(tmp_path.iterdir())
+    assert "lacks" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == [".mocap-fill.lock"]  # no output, only the lock
+
+
+def test_same_named_inputs_never_overwrite_each_other(tmp_path, capsys):
+    """Files given by name keep their name: a second with the same name is refused, not
+    written over the first; a folder's takes keep their place in its tree."""
+    import shutil
+
+    first, second = tmp_path / "a" / "x.c3d", tmp_path / "b" / "x.c3d"
+    for path, name in ((first, "85_02.c3d"), (second, "02_05.c3d")):
+        path.parent.mkdir()
+        shutil.copy(SAMPLES / name, path)
+    out = tmp_path / "out"
+    assert main(["fill", str(first), str(second), "--out", str(out), "--method", "linear"]) == 1
+    assert f"{second}: its output {out / 'x.c3d'} is already taken by {first}" in capsys.readouterr().err
+    assert read_take(out / "x.c3d", CMU41).n_frames == read_take(first, CMU41).n_frames
+    mirrored = tmp_path / "mirrored"
+    assert main(["fill", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(mirrored), "--method", "linear"]) == 1
+    tree = tmp_path / "tree"
+    assert main(["fill", str(tmp_path), "--out", str(tree), "--method", "linear"]) == 0
+    for path in (first, second):
+        relative = path.relative_to(tmp_path)
+        assert read_take(tree / relative, CMU41).n_frames == read_take(path, CMU41).n_frames
+        assert (tree / relative.with_suffix(".fill.json")).is_file()
+
+
+def test_fill_removes_parts_left_by_a_killed_run(tmp_path):
+    out = tmp_path / "out"
+    (out / "sub").mkdir(parents=True)
+    stale = [out / ".85_02.k3j4.part.c3d", out / "sub" / ".x.abcd.part.c3d"]
+    for path in stale:
+        path.write_bytes(b"half a file")
+    assert main(["fill", str(SAMPLES / "85_02.c3d"), "--out", str(out), "--method", "linear"]) == 0
+    assert not any(p.exists() for p in stale) and (out / "85_02.c3d").is_file()

@@ -87,9 +87,9 @@ def test_evaluate_command_writes_the_report(tmp_path, capsys):
     ]
     assert main(args) == 0
     results = json.loads((report / "results.json").read_text())
-    methods = {"adaptive", "liu2006", "global-pca", "trial-pca", "spline", "linear"}
+    methods = {"adaptive", "liu2006", "global-pca", "trial-pca", "kalman", "spline", "linear"}
     assert set(results["scenarios"]["protocol"]) == {"N=5", "N=10"}
-    for group in ("protocol", "S1", "S2", "long", "short"):
+    for group in ("protocol", "S1", "S2", "long", "single", "short"):
         for cell in results["scenarios"][group].values():
             assert set(cell) == methods
             # NaN only where a method filled nothing (a 10 s gap covers these short takes)

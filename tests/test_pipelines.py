@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mocap_core.io.files import file_sha256
 from pipelines import settings
 from pipelines.manifest import ManifestError, read_manifest, resolve_entry
 from tests.conftest import ROOT, SAMPLES
@@ -68,6 +69,26 @@ def test_manifest_paths_cannot_leave_the_data_root(tmp_path, path):
         resolve_entry(entry, root, tmp_path / "cache")
 
 
+@pytest.mark.parametrize(
+    ("column", "value"), [("take_id", "../../../../x"), ("subject", "../../x"), ("take_id", "a/b"), ("subject", ".")]
+)
+def test_manifest_names_cannot_leave_the_store(tmp_path, column, value):
+    from pipelines.manifest import write_manifest
+
+    entry = read_manifest(SAMPLE_MANIFEST).entries[0]
+    bad = write_manifest(tmp_path / "bad.csv", [entry.__class__(**{**entry.__dict__, column: value})], ROOT)
+    with pytest.raises(ManifestError, match=rf"bad.csv: line \d+: {column} '.*' must be letters"):
+        read_manifest(bad)
+
+
+def test_written_manifest_reads_back(tmp_path):
+    from pipelines.manifest import write_manifest
+
+    original = read_manifest(SAMPLE_MANIFEST)
+    copy = read_manifest(write_manifest(tmp_path / "copy.csv", list(original.entries), original.data_root))
+    assert copy.entries == original.entries and copy.data_root == original.data_root
+
+
 def test_manifest_urls_are_fetched_once_and_verified(tmp_path):
     entry = read_manifest(SAMPLE_MANIFEST).entries[0]
     url_entry = entry.__class__(**{**entry.__dict__, "path": (SAMPLES / "02_05.c3d").as_uri()})
@@ -103,7 +124,7 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     assert second["alias"] in ("champion", "challenger") and second["champion_score"] == pytest.approx(first["score"])
     run = mlflow.get_run(second["run_id"])
     assert run.data.metrics["rmse_mm.adaptive.protocol.N5"] > 0
-    assert "rmse_mm.linear.S2.S2" in run.data.metrics
+    assert "rmse_mm.linear.S2" in run.data.metrics and "fill.adaptive.prior_frames" in run.data.params
     assert any(k.startswith("manifest.samples.sha256") for k in run.data.params)
     client = mlflow.MlflowClient()
     assert str(client.get_model_version_by_alias("mocap-fill", "champion").version) == first["version"]
@@ -118,8 +139,30 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     removed[100:200, 5] = True
     gapped = take.with_missing(removed)
     frame = result_table(gapped, FillResult(gapped, removed & False, removed, "x")).to_pandas()
-    out = model.predict(frame[["frame", "marker", "x", "y", "z"]])
+    with pytest.raises(ValueError, match="give the frame rate"):
+        model.predict(frame[["frame", "marker", "x", "y", "z"]])
+    out = model.predict(frame[["frame", "marker", "x", "y", "z"]], params={"frame_rate": 120.0})
+    prefixed = frame.assign(marker="Male:" + frame["marker"].astype(str))[["frame", "marker", "x", "y", "z"]]
+    slow = model.predict(prefixed, params={"frame_rate": 120.0, "n_em_iterations": 1})
+    assert int(slow["filled"].sum()) == 100 and not np.allclose(slow["x"], out["x"])
     assert int(out["filled"].sum()) == 100 and out[["x", "y", "z"]].notna().all().all()
+
+
+def test_bulk_fill_mirrors_the_inbox_tree(home, flows, trained, tmp_path):
+    """Two takes with one name in different folders both get their own outputs."""
+    inbox, outbox = tmp_path / "inbox", tmp_path / "outbox"
+    for folder, name in (("day1", "85_02.c3d"), ("day2", "02_05.c3d")):
+        (inbox / folder).mkdir(parents=True)
+        shutil.copy(SAMPLES / name, inbox / folder / "take.c3d")
+    summary = flows.fill_flow(str(inbox), str(outbox), method="linear")
+    assert summary["filled"] == 2 and summary["method"] == "linear"
+    for folder in ("day1", "day2"):
+        report = json.loads((outbox / folder / "take.fill.json").read_text())
+        assert report["source_sha256"] == file_sha256(inbox / folder / "take.c3d")
+        assert report["method"] == "linear" and report["settings"] == {}
+        assert (outbox / folder / "take.c3d").is_file() and (outbox / folder / "take.parquet").is_file()
+    with pytest.raises(ValueError, match="adaptive: unknown setting"):
+        flows.fill_flow(str(inbox), str(outbox), settings={"nonsense": 1})
 
 
 def test_bulk_fill_rejects_bad_files_and_skips_done(home, flows, trained, tmp_path):
@@ -153,18 +196,27 @@ def test_schedules_are_cron_deployments(home):
         store=None,
         cron="0 2 * * *",
         retrain_cron="0 4 * * 0",
+        method="adaptive",
+        set=["prior_frames=500"],
     )
     cleanup, retrain = deployments(args)
+    assert cleanup.parameters["inbox"] == str(Path("in").resolve())  # a worker may start anywhere
+    assert cleanup.parameters["settings"] == {"prior_frames": "500"}
+    assert retrain.parameters["manifest_paths"] == [str(SAMPLE_MANIFEST.resolve())]
+    args.set = ["prior_frames=lots"]
+    with pytest.raises(ValueError, match="adaptive: prior_frames='lots': expected a number"):
+        deployments(args)
+    args.set = []
     assert cleanup.name == "nightly-cleanup" and retrain.name == "retrain-new-subjects"
     assert cleanup.schedules[0].schedule.cron == "0 2 * * *"
     assert cleanup.schedules[0].schedule.timezone == "UTC"
 
 
 def test_a_second_job_on_the_same_outbox_waits_then_gives_up(tmp_path):
-    from pipelines.locking import FolderBusy, folder_lock
+    from mocap_core.io.locking import FolderBusy, folder_lock
 
     with folder_lock(tmp_path, timeout_s=0):
-        with pytest.raises(FolderBusy, match="another bulk job is running"):
+        with pytest.raises(FolderBusy, match="another fill job is writing here"):
             with folder_lock(tmp_path, timeout_s=0.6, poll_s=0.1):
                 pass
     with folder_lock(tmp_path, timeout_s=0):  # released: free again

@@ -8,7 +8,7 @@ from pathlib import Path
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.evaluation.report import write_report
 from mocap_core.evaluation.scoring import evaluate, per_frame_error, stage_timings, trajectory_case
-from mocap_core.fillers.registry import build_methods
+from mocap_core.fillers.registry import build_methods, filler_settings
 from mocap_core.io.c3d import read_take
 from mocap_core.io.model_store import read_metadata
 
@@ -22,10 +22,13 @@ def run_evaluation(
     missing: list[int],
     seeds: list[int],
     report_dir: Path,
+    settings: dict | None = None,
 ) -> dict:
     _, marker_set = build_methods([], model_dir)
     takes = [read_take(f, marker_set) for f in files]
-    return evaluate_takes(takes, model_dir, method_names, missing, seeds, report_dir, progress=_print_progress)
+    return evaluate_takes(
+        takes, model_dir, method_names, missing, seeds, report_dir, progress=_print_progress, settings=settings
+    )
 
 
 def _print_progress(message: str) -> None:
@@ -40,10 +43,15 @@ def evaluate_takes(
     seeds: list[int],
     report_dir: Path,
     progress=None,
+    settings: dict | None = None,
 ) -> dict:
-    """Score the methods on in-memory takes and write the report; returns every number."""
+    """Score the methods on in-memory takes and write the report; returns every number.
+    ``settings`` maps a method name to its fill-time settings."""
     progress = progress or (lambda message: None)
-    methods, _ = build_methods(method_names, model_dir)
+    unknown = sorted(set(settings or {}) - set(method_names))
+    if unknown:
+        raise ValueError(f"settings given for method(s) not evaluated: {', '.join(unknown)}")
+    methods, _ = build_methods(method_names, model_dir, settings)
     meta = read_metadata(model_dir) if model_dir else None
     results = evaluate(takes, methods, missing=missing, seeds=seeds, progress=progress)
     ours = next((n for n in ("adaptive", "liu2006", "global-pca", "trial-pca") if n in methods), method_names[0])
@@ -64,6 +72,7 @@ def evaluate_takes(
     marker = next((m for m in TRAJECTORY_MARKERS if m in first.labels), first.labels[0])
     results["trajectory_case"] = trajectory_case(first, methods, marker)
     results["methods"] = method_names
+    results["settings"] = {name: filler_settings(m) for name, m in methods.items()}
     results["missing"] = missing
     results["seeds"] = seeds
     results["test_takes"] = [

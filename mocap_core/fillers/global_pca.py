@@ -19,6 +19,7 @@ class GlobalPCAFiller(BodyPoseFiller):
     """Least-squares fill from one PCA of all training poses in the body frame."""
 
     method = "global-pca"
+    FILL_TIME_PARAMS = ("min_observed_markers",)
 
     def __init__(self, global_variance: float = 0.99, min_observed_markers: int = 4):
         self.global_variance = global_variance

@@ -55,6 +55,13 @@ class LiuMcMillanFiller(GlobalPCAFiller):
     segmentation, to Barbic et al. (2004): a 150-frame window moved by 10 frames."""
 
     method = "liu2006"
+    FILL_TIME_PARAMS = ("history", "min_observed_markers")
+    # The hyper-parameters each cached training stage depends on.
+    SEGMENTATION_PARAMS = ("segment_window", "segment_step", "segment_variance", "segment_threshold")
+    FOREST_PARAMS = (
+        *SEGMENTATION_PARAMS,
+        *("cluster_tolerance", "min_cluster_frames", "n_trees", "min_samples_leaf", "seed"),
+    )
 
     def __init__(
         self,

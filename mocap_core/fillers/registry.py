@@ -1,37 +1,96 @@
-"""Method names on the command line -> filler objects, the one place that maps them."""
+"""Method names -> filler classes, built from each filler's ``method`` attribute; the one
+place that maps them, and the one place that applies fill-time settings.
+
+Trained methods (subclasses of ``BodyPoseFiller``) come from a model directory; of their
+hyper-parameters only those in ``FILL_TIME_PARAMS`` may change at fill time. Every other
+filler takes all of its ``get_params`` at fill time (``adaptive`` all but its prior model).
+"""
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Mapping
+
+from sklearn.base import BaseEstimator
+
 from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.body_space import BodyPoseFiller
+from mocap_core.fillers.global_pca import GlobalPCAFiller
 from mocap_core.fillers.interpolation import LinearInterpolationFiller, SplineInterpolationFiller
+from mocap_core.fillers.kalman import KalmanSmootherFiller
+from mocap_core.fillers.liu2006 import LiuMcMillanFiller
+from mocap_core.fillers.parameters import coerce_params
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.io.model_store import load_model, read_metadata
 from mocap_core.markerset import MarkerSet
 
-METHODS = ("adaptive", "liu2006", "global-pca", "trial-pca", "spline", "linear")
-MODEL_METHODS = ("adaptive", "liu2006", "global-pca")
+_FILLER_CLASSES: tuple[type[BaseEstimator], ...] = (
+    AdaptiveFiller,
+    LiuMcMillanFiller,
+    GlobalPCAFiller,
+    TrialPCAFiller,
+    KalmanSmootherFiller,
+    SplineInterpolationFiller,
+    LinearInterpolationFiller,
+)
+FILLERS: dict[str, type[BaseEstimator]] = {cls.method: cls for cls in _FILLER_CLASSES}
+METHODS: tuple[str, ...] = tuple(FILLERS)
+# Trained fillers, and adaptive, which stands on a trained model as its prior.
+MODEL_METHODS: tuple[str, ...] = tuple(name for name, cls in FILLERS.items() if issubclass(cls, BodyPoseFiller))
+_NOT_SETTINGS = ("prior_model",)
+
+
+def fill_time_defaults(method: str) -> dict[str, object]:
+    """The settings ``method`` accepts at fill time, with their defaults."""
+    cls = _filler_class(method)
+    params = cls().get_params(deep=False)
+    allowed = getattr(cls, "FILL_TIME_PARAMS", None)
+    return {k: v for k, v in params.items() if k not in _NOT_SETTINGS and (allowed is None or k in allowed)}
+
+
+def check_settings(method: str, settings: Mapping[str, object] | None) -> dict[str, object]:
+    """``settings`` typed and checked against ``method``'s fill-time parameters."""
+    return coerce_params(method, fill_time_defaults(method), settings or {})
+
+
+def filler_settings(filler: BaseEstimator) -> dict[str, object]:
+    """The fill-time settings a filler runs with, for fill.json and MLflow."""
+    return {k: v for k, v in filler.get_params(deep=False).items() if k in fill_time_defaults(filler.method)}
+
+
+def build_filler(method: str, model: BodyPoseFiller | None = None, settings: Mapping | None = None) -> BaseEstimator:
+    """A ready-to-fill filler: trained ones from ``model``, with ``settings`` applied."""
+    cls = _filler_class(method)
+    typed = check_settings(method, settings)
+    if method not in MODEL_METHODS:
+        return cls(**typed)
+    if model is None:
+        raise ValueError(f"method {method} needs a trained model (--model MODEL_DIR)")
+    if method == AdaptiveFiller.method:
+        return AdaptiveFiller(prior_model=model, **typed)
+    if method == GlobalPCAFiller.method:
+        return model.as_global_pca().set_params(**typed)
+    if model.method != method:
+        raise ValueError(f"the model holds a {model.method} model, not {method}")
+    return copy.copy(model).set_params(**typed)  # shares the fitted arrays
 
 
 def build_methods(
-    names: list[str], model_dir: str | None, adaptive_params: dict | None = None
-) -> tuple[dict, MarkerSet | None]:
-    """Fillers by name, and the model's marker set when a model is given."""
-    unknown = [n for n in names if n not in METHODS]
-    if unknown:
-        raise ValueError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    names: list[str], model_dir: str | None, settings: Mapping[str, Mapping] | None = None
+) -> tuple[dict[str, BaseEstimator], MarkerSet | None]:
+    """Fillers by name (settings per method name), and the model's marker set when a model is given."""
+    for name in names:
+        _filler_class(name)
     needing = [n for n in names if n in MODEL_METHODS]
     if needing and not model_dir:
         raise ValueError(f"method(s) {', '.join(needing)} need --model MODEL_DIR")
     model = load_model(model_dir) if needing else None
     marker_set = MarkerSet.from_dict(read_metadata(model_dir)["marker_set"]) if model_dir else None
-    if "liu2006" in names and model.method != "liu2006":
-        raise ValueError(f"{model_dir}: holds a {model.method} model, not liu2006")
-    factories = {
-        "adaptive": lambda: AdaptiveFiller(prior_model=model, **(adaptive_params or {})),
-        "liu2006": lambda: model,
-        "global-pca": lambda: model.as_global_pca(),
-        "trial-pca": TrialPCAFiller,
-        "spline": SplineInterpolationFiller,
-        "linear": LinearInterpolationFiller,
-    }
-    return {name: factories[name]() for name in names}, marker_set
+    settings = settings or {}
+    return {name: build_filler(name, model, settings.get(name)) for name in names}, marker_set
+
+
+def _filler_class(method: str) -> type[BaseEstimator]:
+    if method not in FILLERS:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    return FILLERS[method]

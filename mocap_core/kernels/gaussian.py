@@ -66,7 +66,8 @@ def fit_gaussian_map(
     prior: GaussianModel,
     prior_frames: float,
     mean_prior_frames: float = 1.0,
-    n_iterations: int = 15,
+    *,
+    n_iterations: int,
     groups: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> GaussianModel:
     """EM for the MAP Gaussian of ``data`` (NaN where missing) under a conjugate prior worth

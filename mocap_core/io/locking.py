@@ -1,4 +1,5 @@
-"""An exclusive lock on a folder, so two bulk jobs never work on the same outbox at once.
+"""An exclusive lock on an output folder, so two fill jobs (CLI or bulk flow) never write
+into the same folder at once, and the leftovers of a killed one can be removed safely.
 
 It is an ``flock`` on a lock file: the kernel drops it when the holder exits or crashes, so
 a dead job never blocks the next one.
@@ -34,7 +35,7 @@ def folder_lock(folder: Path, timeout_s: float = 0.0, poll_s: float = 0.5):
                 if time.monotonic() >= deadline:
                     handle.seek(0)
                     holder = handle.read().strip() or "another process"
-                    raise FolderBusy(f"{folder}: another bulk job is running ({holder})") from None
+                    raise FolderBusy(f"{folder}: another fill job is writing here ({holder})") from None
                 time.sleep(poll_s)
         handle.seek(0)
         handle.truncate()
@@ -46,8 +47,9 @@ def folder_lock(folder: Path, timeout_s: float = 0.0, poll_s: float = 0.5):
 
 
 def remove_stale_parts(folder: Path) -> list[Path]:
-    """Temporary files left by a killed writer (``.name.XXXX.part.ext``); safe under the lock."""
-    stale = [p for p in folder.glob(".*.part*") if p.is_file()]
+    """Temporary files left by a killed writer (``.name.XXXX.part.ext``, in the folder's
+    whole tree); safe under the lock."""
+    stale = [p for p in folder.rglob(".*.part*") if p.is_file()]
     for path in stale:
         path.unlink(missing_ok=True)
     return stale

@@ -1,0 +1,145 @@
+"""The bulk fill flow: every take in an inbox filled into an outbox, bad files reported and
+never stopping the batch, inputs never modified, reruns skipping what is done."""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+
+from prefect import flow, task, unmapped
+from prefect.task_runners import ThreadPoolTaskRunner
+
+from mocap_core.fill_report import gap_report
+from mocap_core.fillers.registry import build_filler, check_settings, filler_settings
+from mocap_core.io.c3d import C3DError, read_take, write_filled_c3d
+from mocap_core.io.files import atomic_write, file_sha256
+from mocap_core.io.locking import folder_lock, remove_stale_parts
+from mocap_core.io.model_store import load_model
+from mocap_core.io.parquet import write_result_parquet
+from mocap_core.take import MIN_SEEN_MARKER_SHARE
+from pipelines import tracking
+
+FALLBACK_METHOD = "trial-pca"  # for takes outside the model's marker set: needs no training
+
+
+@task
+def fill_take_task(
+    source: str, relative: str, model_dir: str, model_version: str, outbox: str, method: str, settings: dict
+) -> dict:
+    """Fill one take into ``outbox/relative`` (its place in the inbox's tree); a take in another
+    marker set than the model's is filled by the model-free fallback on its own markers
+    instead (and the report says so)."""
+    path, target = Path(source), Path(outbox) / relative
+    note = ""
+    try:
+        model = _model(model_dir, (Path(model_dir) / "model.json").stat().st_mtime_ns)
+        take = read_take(path, model.marker_set_)
+        if take.seen_marker_share >= MIN_SEEN_MARKER_SHARE:
+            filler = build_filler(method, model, settings)
+        else:
+            note = f"marker set differs from the model's {model.marker_set_.name!r}: filled by {FALLBACK_METHOD}"
+            take = read_take(path)
+            filler = build_filler(FALLBACK_METHOD)
+        result = filler.fill(take)
+        write_filled_c3d(path, result.take, target)
+        write_result_parquet(take, result, target.with_suffix(".parquet"))
+        report = gap_report(take, result) | {
+            "model_version": model_version,
+            "method": filler.method,
+            "settings": filler_settings(filler),
+            "note": note,
+        }
+    except (C3DError, ValueError, OSError) as exc:
+        return {"file": relative, "status": "rejected", "reason": str(exc)}
+    text = json.dumps(report, indent=1)
+    atomic_write(target.with_suffix(".fill.json"), lambda tmp: tmp.write_text(text))  # written last: marks done
+    return {
+        "file": relative,
+        "status": "filled",
+        "method": result.method,
+        "filled": result.n_filled,
+        "left": result.n_unfilled,
+    }
+
+
+@functools.lru_cache(maxsize=4)
+def _model(model_dir: str, _written_ns: int):
+    """Each worker process loads (and checks) a model once per version of its files."""
+    return load_model(model_dir)
+
+
+def _already_done(source: Path, target: Path, run_key: str) -> bool:
+    report = target.with_suffix(".fill.json")
+    if not report.is_file():
+        return False
+    try:
+        data = json.loads(report.read_text())
+    except json.JSONDecodeError:
+        return False
+    done_key = _run_key(data.get("model_version"), data.get("method"), data.get("settings"))
+    return done_key == run_key and data.get("source_sha256") == file_sha256(source)
+
+
+def _run_key(version: str | None, method: str | None, settings: dict | None) -> str:
+    return json.dumps([version, method, settings], sort_keys=True)
+
+
+@flow(name="mocap-fill-bulk-fill", task_runner=ThreadPoolTaskRunner(max_workers=2))
+def fill_flow(
+    inbox: str,
+    outbox: str,
+    model_dir: str | None = None,
+    lock_timeout_s: float = 60.0,
+    method: str = "adaptive",
+    settings: dict | None = None,
+) -> dict:
+    """Fill every take in ``inbox`` not yet filled by the current model and settings; bad
+    files are listed in ``outbox/rejected.json`` and never stop the batch; inputs are never
+    modified. A second job on the same outbox waits up to ``lock_timeout_s``, then gives up."""
+    typed = check_settings(method, settings)
+    with folder_lock(Path(outbox), timeout_s=lock_timeout_s):
+        remove_stale_parts(Path(outbox))
+        return _fill_batch(inbox, outbox, model_dir, method, typed)
+
+
+def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, settings: dict) -> dict:
+    if model_dir is None:
+        champion = tracking.champion_model_dir()
+        if champion is None:
+            raise ValueError("no champion model in the registry: train one first or pass --model")
+        version, model_path = champion
+    else:
+        model_path = Path(model_dir)
+        version = "dir:" + json.loads((model_path / "model.json").read_text())["files"]["arrays.npz"][:16]
+    out = Path(outbox)
+    out.mkdir(parents=True, exist_ok=True)
+    sources = sorted(p for p in Path(inbox).rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
+    relative = {p: p.relative_to(inbox) for p in sources}  # the outbox mirrors the inbox's tree
+    model = _model(str(model_path), (model_path / "model.json").stat().st_mtime_ns)
+    full_settings = filler_settings(build_filler(method, model, settings))
+    todo = [p for p in sources if not _already_done(p, out / relative[p], _run_key(version, method, full_settings))]
+    futures = fill_take_task.map(
+        [str(p) for p in todo],
+        [str(relative[p]) for p in todo],
+        model_dir=unmapped(str(model_path)),
+        model_version=unmapped(version),
+        outbox=unmapped(str(out)),
+        method=unmapped(method),
+        settings=unmapped(settings),
+    )
+    records = [f.result() for f in futures]
+    rejected = [r for r in records if r["status"] == "rejected"]
+    summary = {
+        "model_version": version,
+        "method": method,
+        "settings": full_settings,
+        "inputs": len(sources),
+        "skipped_done": len(sources) - len(todo),
+        "filled": sum(r["status"] == "filled" for r in records),
+        "rejected": rejected,
+    }
+    text = json.dumps(summary, indent=1)
+    atomic_write(out / "rejected.json", lambda tmp: tmp.write_text(json.dumps(rejected, indent=1)))
+    atomic_write(out / "batch.json", lambda tmp: tmp.write_text(text))
+    return summary
