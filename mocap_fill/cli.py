@@ -12,8 +12,9 @@ from mocap_core.fill_report import gap_report
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.parameters import coerce_params, parse_assignments, parse_int_list
 from mocap_core.fillers.registry import METHODS, build_methods, check_settings, filler_settings
-from mocap_core.io.c3d import C3DError, read_take, write_filled_c3d
+from mocap_core.io.c3d import C3DError
 from mocap_core.io.files import atomic_write
+from mocap_core.io.isolated import read_take_isolated, write_filled_c3d_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import save_model
 from mocap_core.io.parquet import write_result_parquet
@@ -50,7 +51,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     params = training_params(args.param, args.seed)  # bad settings fail before any file is read
     files = expand_inputs(args.inputs)
     marker_set = resolve_marker_set(args.marker_set, files)
-    takes = [read_take(f, marker_set) for f in files]
+    takes = [read_take_isolated(f, marker_set) for f in files]
     t0 = time.perf_counter()
     model = LiuMcMillanFiller(**params).fit(takes)
     seconds = time.perf_counter() - t0
@@ -92,7 +93,8 @@ def cmd_fill(args: argparse.Namespace) -> int:
                 if target in claimed:
                     raise C3DError(f"{path}: its output {target} is already taken by {claimed[target]}; skipped")
                 claimed[target] = path
-                take = read_take(path, marker_set or _marker_set_option(args.marker_set, path))
+                # untrusted files are read and written in a child: a crash costs only that file
+                take = read_take_isolated(path, marker_set or _marker_set_option(args.marker_set, path))
                 _check_markers(take, path)
                 result = filler.fill(take)
                 if args.format == "trc":
@@ -100,7 +102,7 @@ def cmd_fill(args: argparse.Namespace) -> int:
                 elif args.format == "parquet":
                     write_result_parquet(take, result, target)
                 else:
-                    write_filled_c3d(path, result.take, target)
+                    write_filled_c3d_isolated(path, result.take, target)
                 report = json.dumps(gap_report(take, result) | run_record, indent=1)
                 atomic_write(target.with_suffix(".fill.json"), lambda tmp, text=report: tmp.write_text(text))
             except (C3DError, ValueError, OSError) as exc:
@@ -120,7 +122,7 @@ def _marker_set_option(spec: str, path: Path) -> MarkerSet | None:
 
 
 def describe(path: Path, marker_set_spec: str) -> str:
-    take = read_take(path, _marker_set_option(marker_set_spec, path))
+    take = read_take_isolated(path, _marker_set_option(marker_set_spec, path))
     observed = take.observed
     lines = [
         f"{path}",

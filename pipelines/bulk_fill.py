@@ -12,8 +12,9 @@ from prefect.task_runners import ThreadPoolTaskRunner
 
 from mocap_core.fill_report import gap_report
 from mocap_core.fillers.registry import build_filler, check_settings, filler_settings
-from mocap_core.io.c3d import C3DError, read_take, write_filled_c3d
+from mocap_core.io.c3d import C3DError
 from mocap_core.io.files import atomic_write, file_sha256
+from mocap_core.io.isolated import read_take_isolated, write_filled_c3d_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
 from mocap_core.io.parquet import write_result_parquet
@@ -34,15 +35,15 @@ def fill_take_task(
     note = ""
     try:
         model = _model(model_dir, (Path(model_dir) / "model.json").stat().st_mtime_ns)
-        take = read_take(path, model.marker_set_)
+        take = read_take_isolated(path, model.marker_set_)  # a crash costs only this file
         if take.seen_marker_share >= MIN_SEEN_MARKER_SHARE:
             filler = build_filler(method, model, settings)
         else:
             note = f"marker set differs from the model's {model.marker_set_.name!r}: filled by {FALLBACK_METHOD}"
-            take = read_take(path)
+            take = read_take_isolated(path)
             filler = build_filler(FALLBACK_METHOD)
         result = filler.fill(take)
-        write_filled_c3d(path, result.take, target)
+        write_filled_c3d_isolated(path, result.take, target)
         write_result_parquet(take, result, target.with_suffix(".parquet"))
         report = gap_report(take, result) | {
             "model_version": model_version,

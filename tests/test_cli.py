@@ -151,3 +151,22 @@ def test_fill_removes_parts_left_by_a_killed_run(tmp_path):
         path.write_bytes(b"half a file")
     assert main(["fill", str(SAMPLES / "85_02.c3d"), "--out", str(out), "--method", "linear"]) == 0
     assert not any(p.exists() for p in stale) and (out / "85_02.c3d").is_file()
+
+
+@pytest.mark.skipif(not (SHARED / "cmu41").is_dir(), reason="../shared/data/cmu41 is not present")
+def test_a_file_that_crashes_the_reader_costs_only_itself(tmp_path, capsys):
+    """02_01 with ANALOG:GAIN's dimension count (byte 3959) set to 0xEC crashes ezc3d when
+    read in-process; the batch goes on around it."""
+    data = bytearray((SHARED / "cmu41" / "02_01.c3d").read_bytes())
+    assert data[3959] == 0x01
+    data[3959] = 0xEC
+    bad = tmp_path / "in" / "bad.c3d"
+    bad.parent.mkdir()
+    bad.write_bytes(bytes(data))
+    good = [SAMPLES / "85_02.c3d", SAMPLES / "02_05.c3d"]
+    out = tmp_path / "out"
+    assert main(["fill", str(good[0]), str(bad), str(good[1]), "--out", str(out), "--method", "linear"]) == 1
+    err = capsys.readouterr().err
+    assert f"mocap-fill: {bad}:" in err and "1 of 3 inputs failed" in err
+    assert (out / "85_02.c3d").is_file() and (out / "02_05.c3d").is_file() and not (out / "bad.c3d").exists()
+    assert bad.read_bytes() == bytes(data)
