@@ -17,13 +17,14 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
     samples above ``uncertain_std_mm`` are counted as uncertain."""
     gaps = []
     std = result.std_mm
+    base = original.first_frame + 1  # frames are the C3D's own numbers, as in every output
     for column, label in enumerate(original.labels):
         for start, stop in gap_runs(original.observed[:, column]):
             filled = result.filled[start:stop, column]
             entry = {
                 "marker": label,
-                "start_frame": int(start),
-                "stop_frame": int(stop),
+                "start_frame": int(base + start),
+                "stop_frame": int(base + stop),  # the first frame after the gap
                 "frames": int(stop - start),
                 "filled": int(filled.sum()),
                 "left_missing": int((~filled).sum()),
@@ -41,6 +42,8 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
         "source_sha256": original.sha256,
         "method": result.method,
         "frames": original.n_frames,
+        "first_frame": base,
+        "frame_rate": original.frame_rate,
         "markers": original.n_markers,
         "gaps": len(gaps),
         "samples_missing": int((~original.observed).sum()),

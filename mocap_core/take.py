@@ -26,7 +26,7 @@ class Take:
     source_path: str = ""
     sha256: str = ""
     ignored_points: tuple[str, ...] = field(default=())
-    first_frame: int = 0
+    first_frame: int = 0  # the file's first frame, 0-based (C3D numbers it first_frame + 1)
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.positions, dtype=np.float64)
@@ -60,6 +60,17 @@ class Take:
     @property
     def name(self) -> str:
         return self.source_path.rsplit("/", 1)[-1] if self.source_path else "<memory>"
+
+    @property
+    def frame_numbers(self) -> np.ndarray:
+        """The C3D's own frame numbers (1-based, from the file's first frame): the one frame
+        base of every output (C3D, TRC, Parquet, fill.json)."""
+        return self.first_frame + 1 + np.arange(self.n_frames, dtype=np.int64)
+
+    @property
+    def times_s(self) -> np.ndarray:
+        """Time of each frame in seconds since the capture's frame 1."""
+        return (self.frame_numbers - 1) / self.frame_rate
 
     def with_positions(self, positions: np.ndarray) -> Take:
         return replace(self, positions=positions)

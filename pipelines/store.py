@@ -2,8 +2,9 @@
 
 Layout: ``ROOT/dataset=<name>/subject=<id>/<take_id>.parquet``. Columns are those of
 ``mocap_core.io.parquet`` (one row per frame and marker: frame, time_s, marker, x, y, z,
-observed, filled, std_mm); file metadata adds take_id, subject, dataset, frame_rate,
-marker_set and source_sha256.
+observed, filled, std_mm) plus take_id and split, so takes of one subject that share frame
+numbers stay apart in a query over the store; file metadata adds take_id, subject, dataset
+and split to that module's (frame_rate, first_frame, units, marker_set, source_sha256).
 """
 
 from __future__ import annotations
@@ -25,10 +26,17 @@ def take_file(root: Path, dataset: str, subject: str, take_id: str) -> Path:
 
 
 def write_take(take: Take, target: Path, **labels: str) -> None:
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
     nothing = np.zeros(take.observed.shape, dtype=bool)
     table = result_table(take, FillResult(take, nothing, ~take.observed, "observed"))
+    for column in ("take_id", "split"):
+        if column in labels:
+            values = pa.DictionaryArray.from_arrays(
+                pa.array(np.zeros(table.num_rows, dtype=np.int32)), pa.array([labels[column]])
+            )
+            table = table.append_column(column, values)
     meta = {k.encode(): v.encode() for k, v in labels.items()}
     table = table.replace_schema_metadata({**table.schema.metadata, **meta})
     atomic_write(target, lambda tmp: pq.write_table(table, tmp))
@@ -56,4 +64,5 @@ def read_take(path: Path) -> Take:
         frame_rate=float(meta["frame_rate"]),
         source_path=meta.get("source_name", str(path)),
         sha256=meta.get("source_sha256", ""),
+        first_frame=int(meta.get("first_frame", "1")) - 1,
     )

@@ -99,8 +99,10 @@ def test_fill_parquet_and_gap_report(model_dir, gapped_file, tmp_path):
     assert np.isnan(std[~filled]).all()
     report = json.loads((tmp_path / "85_02.fill.json").read_text())
     gaps = {(g["marker"], g["start_frame"], g["stop_frame"]): g for g in report["gap_list"]}
-    assert set(gaps) == {("LWRA", 200, 440), ("RKNE", 0, 90)}
-    assert gaps[("LWRA", 200, 440)]["filled"] == 240 and gaps[("LWRA", 200, 440)]["std_mm_mean"] > 0
+    # frames are the C3D's numbers (85_02 starts at frame 1), as in the TRC and the Parquet
+    assert report["first_frame"] == 1 and set(gaps) == {("LWRA", 201, 441), ("RKNE", 1, 91)}
+    assert gaps[("LWRA", 201, 441)]["filled"] == 240 and gaps[("LWRA", 201, 441)]["std_mm_mean"] > 0
+    assert np.asarray(table["frame"])[0] == 1 and table.schema.metadata[b"units"] == b"mm"
     above = int((std[filled] > report["uncertain_std_mm"]).sum())
     assert report["samples_uncertain"] == above == sum(g.get("uncertain", 0) for g in report["gap_list"])
 
@@ -170,3 +172,31 @@ def test_a_file_that_crashes_the_reader_costs_only_itself(tmp_path, capsys):
     assert f"mocap-fill: {bad}:" in err and "1 of 3 inputs failed" in err
     assert (out / "85_02.c3d").is_file() and (out / "02_05.c3d").is_file() and not (out / "bad.c3d").exists()
     assert bad.read_bytes() == bytes(data)
+
+
+def test_one_frame_base_in_every_output(tmp_path):
+    """The basketball take starts at C3D frame 187: TRC, Parquet and fill.json all say so."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    source = SAMPLES / "cmu_dribble_shoot_basketball.c3d"
+    take = read_take(source, CMU41)
+    assert take.first_frame == 186
+    removed = np.zeros(take.observed.shape, dtype=bool)
+    removed[50:80, CMU41.index("LWRA")] = True
+    from mocap_core.io.c3d import write_filled_c3d
+
+    gapped = tmp_path / "take.c3d"
+    write_filled_c3d(source, take.with_missing(removed & take.observed), gapped)
+    for fmt in ("trc", "parquet", "c3d"):
+        assert main(["fill", str(gapped), "--out", str(tmp_path / fmt), "--method", "linear", "--format", fmt]) == 0
+    rows = (tmp_path / "trc" / "take.trc").read_text().splitlines()
+    assert rows[2].split("\t")[6] == "187" and rows[6].split("\t")[:2] == ["187", f"{186 / 120:.6f}"]
+    table = pq.read_table(tmp_path / "parquet" / "take.parquet")
+    assert np.asarray(table["frame"])[0] == 187 and table.schema.metadata[b"first_frame"] == b"187"
+    assert np.asarray(table["time_s"])[0] == pytest.approx(186 / 120)
+    report = json.loads((tmp_path / "c3d" / "take.fill.json").read_text())
+    lwra = next(g for g in report["gap_list"] if g["marker"] == "LWRA")
+    assert report["first_frame"] == 187 and (lwra["start_frame"], lwra["stop_frame"]) == (237, 267)
+    assert read_take(tmp_path / "c3d" / "take.c3d", CMU41).first_frame == 186

@@ -46,7 +46,7 @@ def test_frames_with_every_marker_missing_are_left_and_reported(liu_model_small,
     spline = SplineInterpolationFiller().fill(gapped).take.positions
     np.testing.assert_array_equal(result.take.positions[100:106], spline[100:106])
     report = gap_report(gapped, result)
-    blank = [g for g in report["gap_list"] if g["start_frame"] == 10]
+    blank = [g for g in report["gap_list"] if g["start_frame"] == 11]  # C3D frame numbers, 1-based
     assert len(blank) == 41 and all("too few markers" in g["reason"] for g in blank)
 
 

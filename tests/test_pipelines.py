@@ -108,6 +108,14 @@ def test_ingest_writes_partitioned_parquet_and_skips_unchanged(home, flows):
     back = store.read_take(path)
     np.testing.assert_array_equal(back.positions, read_take(SAMPLES / "85_02.c3d", CMU41).positions)
     assert store.stored_metadata(path)["split"] == "train"
+    import pyarrow.dataset as ds
+
+    # the whole store as one table, as duckdb or polars read it: takes stay apart by take_id
+    table = ds.dataset(store_root, format="parquet", partitioning="hive").to_table().to_pandas()
+    per_take = table.groupby("take_id", observed=True)
+    assert set(per_take.groups) == {"02_05", "85_02", "cmu_dribble_shoot_basketball"}
+    assert (per_take["split"].first() == ["train", "train", "test"]).all()
+    assert per_take["frame"].min()["cmu_dribble_shoot_basketball"] == 187  # the C3D's own numbers
     again = flows.ingest_flow(str(SAMPLE_MANIFEST), str(store_root))
     assert {r["status"] for r in again} == {"unchanged"}
 

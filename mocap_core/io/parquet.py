@@ -1,10 +1,11 @@
 """Filled takes as Parquet: one row per (frame, marker), long format.
 
-Columns: frame (int32), time_s (float64), marker (dictionary string), x, y, z (float64, mm,
+Columns: frame (int32, the C3D's own frame number, 1-based from the file's first frame),
+time_s (float64, (frame - 1) / frame_rate), marker (dictionary string), x, y, z (float64, mm,
 the C3D's own axes; null where still missing), observed (bool: in the original), filled
 (bool: estimated by the fill), std_mm (float64: estimated standard deviation of a filled
-sample, per axis; null otherwise). File metadata: frame_rate, marker_set, source_sha256,
-method.
+sample, per axis; null otherwise). File metadata: frame_rate, first_frame (the frame number
+of the first row), units (mm), marker_set, source_sha256, source_name, method.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ def result_table(original: Take, result: FillResult):
     pos = result.take.positions.reshape(n * m, 3)
     std = result.std_mm if result.std_mm is not None else np.full((n, m), np.nan)
     columns = {
-        "frame": pa.array(np.repeat(np.arange(n, dtype=np.int32), m)),
-        "time_s": pa.array(np.repeat(np.arange(n) / original.frame_rate, m)),
+        "frame": pa.array(np.repeat(original.frame_numbers.astype(np.int32), m)),
+        "time_s": pa.array(np.repeat(original.times_s, m)),
         "marker": pa.DictionaryArray.from_arrays(
             pa.array(np.tile(np.arange(m, dtype=np.int32), n)), pa.array(list(original.labels))
         ),
@@ -41,6 +42,8 @@ def result_table(original: Take, result: FillResult):
     columns["std_mm"] = pa.array(flat_std, mask=np.isnan(flat_std))
     meta = {
         "frame_rate": str(original.frame_rate),
+        "first_frame": str(int(original.frame_numbers[0]) if n else original.first_frame + 1),
+        "units": "mm",
         "marker_set": json.dumps(original.marker_set.to_dict()),
         "source_sha256": original.sha256,
         "source_name": original.name,

@@ -45,10 +45,9 @@ def trc_text(take: Take, file_name: str) -> str:
         "",
     ]
     values = take.positions.reshape(n, 3 * m)
-    times = np.arange(n) / take.frame_rate
-    for frame in range(n):
+    for frame, number, time_s in zip(range(n), take.frame_numbers, take.times_s, strict=True):
         fields = ["" if np.isnan(v) else f"{v:.5f}" for v in values[frame]]
-        lines.append(f"{frame + 1}\t{times[frame]:.6f}\t" + "\t".join(fields))
+        lines.append(f"{number}\t{time_s:.6f}\t" + "\t".join(fields))
     return "\n".join(lines) + "\n"
 
 
