@@ -48,6 +48,34 @@ def test_rmse_of_truth_is_zero_and_of_an_offset_is_the_offset(sample_takes):
     assert cell["off"]["filled_share"] == 1.0
 
 
+def test_parallel_evaluation_gives_the_same_numbers(sample_takes, liu_model_small):
+    from mocap_core.fillers.interpolation import LinearInterpolationFiller
+
+    takes = [sample_takes["85_02.c3d"]]
+    methods = {"linear": LinearInterpolationFiller(), "global-pca": liu_model_small.as_global_pca()}
+    one = evaluate(takes, methods, missing=[5, 10], seeds=[0, 1], n_jobs=1)
+    two = evaluate(takes, methods, missing=[5, 10], seeds=[0, 1], n_jobs=2)
+    for group, rows in one["scenarios"].items():
+        for label, cells in rows.items():
+            for name, cell in cells.items():
+                np.testing.assert_array_equal(
+                    two["scenarios"][group][label][name]["rmse_mm_per_seed"], cell["rmse_mm_per_seed"]
+                )
+    assert one["frames_filled"] == two["frames_filled"] == 2 * len(scenarios([5, 10])) * takes[0].n_frames
+
+
+def test_single_gap_scenario_gives_each_marker_one_gap(sample_takes):
+    take = sample_takes["85_02.c3d"]
+    single = next(s for s in scenarios([5]) if s.group == "single")
+    mask = single.mask(take, 3)
+    gapped_markers = np.flatnonzero(mask.any(axis=0))
+    assert len(gapped_markers) == 5
+    for marker in gapped_markers:
+        column = mask[:, marker].astype(np.int8)
+        assert column.sum() == 240 and np.count_nonzero(np.diff(column) == 1) == 1  # one 2 s gap
+    assert mask.all(axis=1).sum() == 0 and (~mask.any(axis=1)).sum() > 0  # complete frames remain
+
+
 def test_s1_keeps_the_ends_complete_and_s2_touches_them(sample_takes):
     take = sample_takes["85_02.c3d"]
     by_name = {s.label: s for s in scenarios([5])}

@@ -14,6 +14,7 @@ so samples missing in the original are never scored):
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -98,36 +99,43 @@ def evaluate(
     missing: Iterable[int] = (5, 8, 10, 15, 20),
     seeds: Iterable[int] = (0, 1, 2),
     progress: Callable[[str], None] | None = None,
+    n_jobs: int | None = None,
 ) -> dict:
     """RMSE in mm per missing marker for every scenario and method, pooled over the takes
-    for each seed, then mean and spread over seeds. Also per-stage fill times."""
+    for each seed, then mean and spread over seeds. Also per-method fill times.
+
+    The (scenario, seed) cells are independent and run on ``n_jobs`` processes (default: one
+    per core); every cell's gaps depend only on its scenario and seed, so the numbers are the
+    same for any ``n_jobs``."""
+    from joblib import Parallel, delayed
+
     seeds = list(seeds)
     plan = scenarios(missing)
+    jobs = [(scenario, seed) for scenario in plan for seed in seeds]
+    n_jobs = n_jobs or os.cpu_count() or 1
+    runner = Parallel(n_jobs=min(n_jobs, len(jobs)), return_as="generator")
+    cells_out = runner(delayed(_score_cell)(scenario, seed, takes, methods) for scenario, seed in jobs)
     results: dict = {"scenarios": {}, "fill_seconds": {m: 0.0 for m in methods}, "frames_filled": 0}
-    for number, scenario in enumerate(plan, 1):
-        if progress:
-            progress(f"[{number}/{len(plan)}] {scenario.group} {scenario.label}")
-        per_method: dict[str, list[tuple[float, int, int]]] = {m: [] for m in methods}
-        calib: dict[str, list[int]] = {}
-        for seed in seeds:
-            totals = {m: [0.0, 0, 0] for m in methods}
-            for take in takes:
-                mask = scenario.mask(take, seed)
-                gapped = take.with_missing(mask)
-                for name, method in methods.items():
-                    t0 = time.perf_counter()
-                    result = method.fill(gapped)
-                    results["fill_seconds"][name] += time.perf_counter() - t0
-                    estimate = result.take.positions
-                    if result.std_mm is not None:
-                        _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
-                    for i, value in enumerate(scored_errors(take.positions, estimate, mask)):
-                        totals[name][i] += value
-                results["frames_filled"] += take.n_frames
-            for name in methods:
-                per_method[name].append(tuple(totals[name]))
-        cells = {name: _summary(values) for name, values in per_method.items()}
-        for name, (within1, within2, count) in calib.items():
+    per_method: dict[str, dict[str, list]] = {}
+    calib: dict[str, dict[str, list[int]]] = {}
+    for number, ((scenario, _seed), (totals, cell_calib, seconds, frames)) in enumerate(
+        zip(jobs, cells_out, strict=True), 1
+    ):
+        if progress and number % len(seeds) == 0:
+            progress(f"[{number // len(seeds)}/{len(plan)}] {scenario.group} {scenario.label}")
+        key = f"{scenario.group}/{scenario.label}"
+        for name in methods:
+            per_method.setdefault(key, {}).setdefault(name, []).append(tuple(totals[name]))
+            results["fill_seconds"][name] += seconds[name]
+        for name, counts in cell_calib.items():
+            acc = calib.setdefault(key, {}).setdefault(name, [0, 0, 0])
+            for i, value in enumerate(counts):
+                acc[i] += value
+        results["frames_filled"] += frames
+    for scenario in plan:
+        key = f"{scenario.group}/{scenario.label}"
+        cells = {name: _summary(values) for name, values in per_method[key].items()}
+        for name, (within1, within2, count) in calib.get(key, {}).items():
             if count == 0:
                 continue
             cells[name]["calibration"] = {
@@ -138,6 +146,29 @@ def evaluate(
             }
         results["scenarios"].setdefault(scenario.group, {})[scenario.label] = cells
     return results
+
+
+def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mapping[str, object]):
+    """One scenario and seed over every take: per method (sum sq, filled, scored), calibration
+    counts, fill seconds; and the frames filled."""
+    totals = {m: [0.0, 0, 0] for m in methods}
+    calib: dict[str, list[int]] = {}
+    seconds = {m: 0.0 for m in methods}
+    frames = 0
+    for take in takes:
+        mask = scenario.mask(take, seed)
+        gapped = take.with_missing(mask)
+        for name, method in methods.items():
+            t0 = time.perf_counter()
+            result = method.fill(gapped)
+            seconds[name] += time.perf_counter() - t0
+            estimate = result.take.positions
+            if result.std_mm is not None:
+                _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
+            for i, value in enumerate(scored_errors(take.positions, estimate, mask)):
+                totals[name][i] += value
+        frames += take.n_frames
+    return totals, calib, seconds, frames
 
 
 def _add_calibration(calib: dict, name: str, truth, estimate, std_mm, scored) -> None:
