@@ -48,6 +48,8 @@ VARIANTS = {
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
     "+ prior model's estimate": dict(prior_estimator=True),
+    "take EM 10 iterations": dict(warm_em_iterations=10),
+    "take EM 10 iterations and no error guides": dict(warm_em_iterations=10, error_guides=False),
     "adaptive": {},
 }
 

@@ -13,12 +13,15 @@ combine the estimators by their measured error covariance (after Tits et al. 201
 3. Error model of estimator e at a sample of marker i in bin b (per-axis variance):
    ``v_e(i, b) = c_e(b) * f_e(i)``: the pooled mean squared error of the bin, times the
    marker's own mean ratio to it (averaged per validation gap, since the errors within one
-   gap are one smooth curve), shrunk to 1 with ``prior_gaps`` pseudo gaps. Bins
+   gap are one smooth curve), shrunk to 1 with ``prior_gaps`` pseudo gaps; optionally times
+   ``(q / bin geometric mean of q) ** g`` for a per-sample guide q of the estimator (its model
+   variance), g the within-bin slope of log squared error on log q, fitted here. Bins
    without validation samples take the nearest lower bin's value (errors grow with h).
 4. Combination: per bin the pooled correlation R_b of the estimators' normalised errors; at
    each sample, with S = diag(sqrt(v)), the minimum-variance unbiased weights
-   ``w = (S R S)^-1 1 / 1^T (S R S)^-1 1`` and variance ``1 / 1^T (S R S)^-1 1``. An
-   estimator without an estimate at a sample gets no weight there.
+   ``w = (S R S)^-1 1 / 1^T (S R S)^-1 1``, clipped at 0 and renormalised (no extrapolation
+   beyond the estimators), and variance ``w^T S R S w``. An estimator without an estimate at
+   a sample gets no weight there.
 5. Calibration: the combined variance is scaled per bin by the mean squared normalised error
    of the combination on the validation samples, so the reported standard deviation is the
    one measured on this take.
@@ -32,7 +35,6 @@ import numpy as np
 
 from mocap_core.take import gap_runs
 
-NON_NEGATIVE = True
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
 
 
@@ -107,9 +109,8 @@ class ErrorModel:
         ones = np.ones((len(bins), k, 1))
         inv_one = np.linalg.solve(cov, ones)[..., 0]  # (s, K)
         weight = inv_one / inv_one.sum(axis=1)[:, None]
-        if NON_NEGATIVE:  # no extrapolation beyond the estimators (negative weights amplify misjudged correlations)
-            weight = np.maximum(weight, 0.0)
-            weight /= weight.sum(axis=1)[:, None]
+        weight = np.maximum(weight, 0.0)  # no extrapolation beyond the estimators: negative weights
+        weight /= weight.sum(axis=1)[:, None]  # would amplify a misjudged correlation
         combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
         variance = self.calibration[bins] * np.einsum("sk,skl,sl->s", weight, cov, weight)
         none = ~available.any(axis=0)
