@@ -79,3 +79,16 @@ def test_integer_scaled_and_other_rate_files_read():
     assert hybrid.frame_rate == 240.0
     filled = SplineInterpolationFiller().fill(hybrid)
     assert filled.n_unfilled <= int((~hybrid.observed).sum())
+
+
+@pytest.mark.parametrize("method", ["spline", "linear"])
+def test_interpolation_leaves_long_blackouts_missing_as_the_readme_says(method, sample_takes):
+    from mocap_core.fillers.registry import build_filler
+
+    take = sample_takes["85_02.c3d"]
+    removed = np.zeros(take.observed.shape, dtype=bool)
+    removed[10:40] = True  # 0.25 s with nothing seen: left missing
+    removed[100:106] = True  # 0.05 s: interpolated
+    removed[300:400, 7] = True  # one marker: interpolated
+    result = build_filler(method).fill(take.with_missing(removed))
+    assert result.unfilled[10:40].all() and result.filled[100:106].all() and result.filled[300:400, 7].all()

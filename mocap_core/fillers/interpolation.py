@@ -1,6 +1,9 @@
 """Interpolation baselines: per marker and coordinate, in world coordinates.
 
 Gaps that touch the start or end of the take are held at the nearest observed value.
+A blackout (frames with fewer than ``min_observed_markers`` markers seen) is left missing
+when it lasts longer than ``max_blackout_s``, as by every other method: interpolating every
+marker across a long blackout invents the whole body. Shorter blackouts are interpolated.
 """
 
 from __future__ import annotations
@@ -12,11 +15,15 @@ from scipy.interpolate import CubicSpline
 from sklearn.base import BaseEstimator
 
 from mocap_core.result import FillResult, merge_estimate
-from mocap_core.take import Take
+from mocap_core.take import Take, gap_runs
 
 
 class _InterpolationFiller(BaseEstimator):
     method = ""
+
+    def __init__(self, min_observed_markers: int = 4, max_blackout_s: float = 0.1):
+        self.min_observed_markers = min_observed_markers
+        self.max_blackout_s = max_blackout_s
 
     def fit(self, takes: Sequence[Take] = ()) -> _InterpolationFiller:
         """Nothing to learn; present so every method runs through the same API."""
@@ -36,7 +43,18 @@ class _InterpolationFiller(BaseEstimator):
             missing = ~known
             values = take.positions[known, marker]
             estimate[missing, marker] = self._interpolate(frames, known, values, frames[missing])
+        estimate[self._long_blackouts(take)] = np.nan
         return merge_estimate(take, estimate, self.method)
+
+    def _long_blackouts(self, take: Take) -> np.ndarray:
+        """(frames,) True in blackouts longer than ``max_blackout_s``."""
+        few = take.observed.sum(axis=1) < self.min_observed_markers
+        out = np.zeros(take.n_frames, dtype=bool)
+        limit = self.max_blackout_s * take.frame_rate
+        for start, stop in gap_runs(~few):
+            if stop - start > limit:
+                out[start:stop] = True
+        return out
 
 
 class LinearInterpolationFiller(_InterpolationFiller):
