@@ -13,14 +13,20 @@ from prefect.cache_policies import TASK_SOURCE, CacheKeyFnPolicy
 from mocap_core.io.files import file_sha256
 from pipelines import settings
 
+# Parameters that name where a file is, not what it holds: the key uses the content instead.
+_LOCATIONS = ("parquet_paths", "parquet_path", "model_dir")
+
 
 def _content_key(_context, parameters: dict) -> str:
     paths = parameters.get("parquet_paths") or [parameters["parquet_path"]]
     digest = hashlib.sha256()
     for path in paths:
         digest.update(file_sha256(Path(path)).encode())
+    if "model_dir" in parameters:  # a model is its arrays and metadata, wherever it lies
+        for name in ("arrays.npz", "model.json"):
+            digest.update(file_sha256(Path(parameters["model_dir"]) / name).encode())
     for key in sorted(parameters):
-        if key not in ("parquet_paths", "parquet_path"):
+        if key not in _LOCATIONS:
             digest.update(f"{key}={json.dumps(parameters[key], sort_keys=True, default=str)}".encode())
     return digest.hexdigest()
 

@@ -14,9 +14,9 @@ from pipelines import tracking
 @task
 def log_training_run(
     model_dir: str, report_dir: str, results: dict, manifests: list, counts: dict, timings: dict, fill_settings: dict
-) -> tuple[str, str]:
+) -> tuple[str, str, bool]:
     """One MLflow run: hyper-parameters, fill settings, manifests, metrics, report, model.
-    Returns (run id, registered version)."""
+    Returns (run id, registered version, whether that version is new)."""
     mlflow = tracking.start_experiment()
     with mlflow.start_run() as run:
         meta = json.loads((Path(model_dir) / "model.json").read_text())
@@ -31,17 +31,30 @@ def log_training_run(
         mlflow.log_artifacts(report_dir, "report")  # report.md, results.json and the figures
         mlflow.log_metrics({f"time.{k}": v for k, v in timings.items()})
         mlflow.log_metric(f"score.{tracking.PRIMARY_METHOD}_mean_rmse_mm", tracking.primary_score(results))
-        version = tracking.log_model_version(Path(model_dir), run.info.run_id)
-        return run.info.run_id, version
+        version, new = tracking.log_model_version(Path(model_dir), run.info.run_id)
+        return run.info.run_id, version, new
 
 
 @task
-def promote(run_id: str, version: str, score: float, champion: tuple | None, champion_score: float | None) -> dict:
-    """Set the champion or challenger alias and log the comparison in the run."""
+def promote(
+    run_id: str, version: str, new: bool, score: float, champion: tuple | None, champion_score: float | None
+) -> dict:
+    """Set the champion or challenger alias and log the comparison in the run. A retrain that
+    reproduced a registered model changes no alias."""
     mlflow = tracking.start_experiment()
-    alias = "champion" if champion_score is None or score < champion_score else "challenger"
-    tracking.set_alias(version, alias)
-    summary = {"run_id": run_id, "version": version, "alias": alias, "score": score, "champion_score": champion_score}
+    if not new:
+        alias = "champion" if champion and champion[0] == version else "challenger"
+    else:
+        alias = "champion" if champion_score is None or score < champion_score else "challenger"
+        tracking.set_alias(version, alias)
+    summary = {
+        "run_id": run_id,
+        "version": version,
+        "new_version": new,
+        "alias": alias,
+        "score": score,
+        "champion_score": champion_score,
+    }
     with mlflow.start_run(run_id=run_id):
         if champion_score is not None:
             mlflow.log_metric("score.champion_mean_rmse_mm", champion_score)

@@ -44,10 +44,32 @@ def primary_score(results: dict) -> float:
     return float(np.mean([c[PRIMARY_METHOD]["rmse_mm"] for c in cells]))
 
 
-def log_model_version(model_dir: Path, run_id: str) -> str:
-    """Log the model as an MLflow pyfunc in the current run and register it; returns the version."""
+def registered_version_of(identity: str) -> str | None:
+    """The registered version holding the model with this identity, if any."""
+    import mlflow
+    from mlflow.exceptions import MlflowException
+
+    try:
+        versions = mlflow.MlflowClient().search_model_versions(f"name='{REGISTERED_MODEL}'")
+    except MlflowException:
+        return None
+    same = [v for v in versions if (v.tags or {}).get("model_identity") == identity]
+    return str(min(int(v.version) for v in same)) if same else None
+
+
+def log_model_version(model_dir: Path, run_id: str) -> tuple[str, bool]:
+    """Log the model as an MLflow pyfunc in the current run and register it; returns the
+    version and whether it was new. A model identical to a registered one (same arrays,
+    hyper-parameters and marker set) is not registered twice: its version is returned."""
     import mlflow
 
+    from mocap_core.io.model_store import model_identity
+
+    identity = model_identity(model_dir)
+    existing = registered_version_of(identity)
+    if existing is not None:
+        mlflow.set_tag("duplicate_of_version", existing)
+        return existing, False
     mlflow.log_artifacts(str(model_dir), "mocap_model")  # plain files, for the fill flow to download
     example, signature = _example_and_signature(model_dir)
     info = mlflow.pyfunc.log_model(
@@ -58,8 +80,8 @@ def log_model_version(model_dir: Path, run_id: str) -> str:
         signature=signature,
         input_example=(example, {"frame_rate": 120.0}),
     )
-    version = mlflow.register_model(info.model_uri, REGISTERED_MODEL)
-    return str(version.version)
+    version = mlflow.register_model(info.model_uri, REGISTERED_MODEL, tags={"model_identity": identity})
+    return str(version.version), True
 
 
 def _example_and_signature(model_dir: Path):

@@ -59,6 +59,19 @@ def evaluate_task(
     )
 
 
+@cached_task()
+def champion_score_task(
+    model_dir: str, parquet_paths: list[str], missing: list[int], seeds: list[int], fill_settings: dict | None
+) -> float:
+    """The champion's score on the test takes, cached on the model's and the takes' content:
+    an unchanged champion on unchanged takes is not evaluated again."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as report_dir:
+        results = evaluate_task.fn(model_dir, parquet_paths, missing, seeds, report_dir, fill_settings)
+    return tracking.primary_score(results)
+
+
 def _split_paths(store_root: Path, manifest_names: list[str], split: str) -> list[str]:
     paths = []
     for name in manifest_names:
@@ -103,7 +116,7 @@ def train_flow(
     model_dir = assemble_task(train_paths, segments, forest, params, str(out_dir))
     report_dir = out_dir.with_name(out_dir.name + "-report")
     results = evaluate_task(model_dir, test_paths, list(missing), list(seeds), str(report_dir), fill_settings)
-    run_id, version = log_training_run(
+    run_id, version, new = log_training_run(
         model_dir,
         str(report_dir),
         results,
@@ -115,11 +128,8 @@ def train_flow(
     champion = tracking.champion_model_dir()
     champion_score = None
     if champion is not None:
-        champion_results = evaluate_task(
-            str(champion[1]), test_paths, list(missing), list(seeds), str(report_dir) + "-champion", fill_settings
-        )
-        champion_score = tracking.primary_score(champion_results)
-    summary = promote(run_id, version, tracking.primary_score(results), champion, champion_score)
+        champion_score = champion_score_task(str(champion[1]), test_paths, list(missing), list(seeds), fill_settings)
+    summary = promote(run_id, version, new, tracking.primary_score(results), champion, champion_score)
     return summary | {"model_dir": str(model_dir)}
 
 

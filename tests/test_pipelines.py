@@ -128,8 +128,11 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     assert first["alias"] == "champion"
     cached = _result_files(home)
     second = flows.train_flow([str(SAMPLE_MANIFEST)], store_root, missing=[5], seeds=[0])
-    assert _result_files(home) == cached  # segmentation and forest came from the cache
-    assert second["alias"] in ("champion", "challenger") and second["champion_score"] == pytest.approx(first["score"])
+    # segmentation and forest came from the cache; only the champion's score is new
+    assert len(_result_files(home) - cached) == 1 and cached <= _result_files(home)
+    assert second["champion_score"] == pytest.approx(first["score"])
+    # the identical retrain reproduced the champion: no second registered version
+    assert second["version"] == first["version"] and not second["new_version"] and second["alias"] == "champion"
     run = mlflow.get_run(second["run_id"])
     assert run.data.metrics["rmse_mm.adaptive.protocol.N5"] > 0
     assert "rmse_mm.linear.S2" in run.data.metrics and "fill.adaptive.prior_frames" in run.data.params
@@ -167,7 +170,7 @@ def test_bulk_fill_mirrors_the_inbox_tree(home, flows, trained, tmp_path):
     for folder in ("day1", "day2"):
         report = json.loads((outbox / folder / "take.fill.json").read_text())
         assert report["source_sha256"] == file_sha256(inbox / folder / "take.c3d")
-        assert report["method"] == "linear" and report["settings"] == {}
+        assert report["method"] == "linear" and report["settings"] == {"min_observed_markers": 4, "max_blackout_s": 0.1}
         assert (outbox / folder / "take.c3d").is_file() and (outbox / folder / "take.parquet").is_file()
     with pytest.raises(ValueError, match="adaptive: unknown setting"):
         flows.fill_flow(str(inbox), str(outbox), settings={"nonsense": 1})
@@ -325,8 +328,9 @@ def test_retrain_with_a_new_subject_registers_and_compares(home, flows, trained,
     shutil.copy(SAMPLES / "85_02.c3d", inbox / "new_subject_take.c3d")
     before = _result_files(home)
     summary = flows.retrain_flow(str(inbox), [str(SAMPLE_MANIFEST)], str(home / "store"), subject="new-subject")
-    # only the new take is segmented (one new cached result), and the forest is retrained (one)
-    assert len(_result_files(home) - before) == 2
+    # only the new take is segmented (one new cached result), and the forest is retrained (one);
+    # the champion's score is a third unless an earlier test already scored it on these takes
+    assert len(_result_files(home) - before) in (2, 3)
     assert summary["alias"] in ("champion", "challenger") and summary["champion_score"] is not None
     run = mlflow.get_run(summary["run_id"])
     assert int(run.data.params["train_takes"]) == 3  # the two sample training takes and the new one

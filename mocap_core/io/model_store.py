@@ -99,6 +99,20 @@ def save_model(model: GlobalPCAFiller, directory: str | Path) -> Path:
     return directory
 
 
+def model_identity(directory: str | Path) -> str:
+    """What makes two model directories the same model, whenever and wherever they were
+    written: the arrays' values, the hyper-parameters and the marker set."""
+    meta = read_metadata(directory)
+    digest = hashlib.sha256()
+    digest.update(json.dumps([meta["method"], meta["marker_set"], meta["hyper_parameters"]], sort_keys=True).encode())
+    with np.load(Path(directory) / ARRAYS_FILE, allow_pickle=False) as arrays:
+        for name in sorted(arrays.files):
+            value = np.ascontiguousarray(arrays[name])
+            digest.update(f"{name}|{value.dtype.str}|{value.shape}".encode())
+            digest.update(value.tobytes())
+    return digest.hexdigest()
+
+
 def read_metadata(directory: str | Path) -> dict:
     """The checked metadata of a model directory."""
     directory = Path(directory)
