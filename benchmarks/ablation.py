@@ -34,7 +34,9 @@ from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.io.c3d import read_take
 from mocap_core.markerset import PIG59
 
-_BASE = dict(use_take_statistics=False, border_correction=False, short_gap_s=0.0, rigid_bridging=False)
+_BASE = dict(
+    use_take_statistics=False, border_correction=False, short_gap_s=0.0, rigid_bridging=False, prior_estimator=False
+)
 VARIANTS = {
     # each part alone on top of the trained prior's Gaussian
     "prior only": _BASE,
@@ -47,9 +49,8 @@ VARIANTS = {
     "previous default (no rigid)": dict(rigid_bridging=False),
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
-    "+ prior model's estimate": dict(prior_estimator=True),
-    "take EM 10 iterations": dict(warm_em_iterations=10),
-    "take EM 10 iterations and no error guides": dict(warm_em_iterations=10, error_guides=False),
+    "no prior model's estimate": dict(prior_estimator=False),
+    "take EM 3 iterations from the validation model": dict(warm_em_iterations=3),
     "adaptive": {},
 }
 

@@ -116,9 +116,9 @@ class AdaptiveFiller(BodyPoseFiller):
         rigid_step_s: float = 1 / 30,
         self_validation: bool = True,
         validation_prior_gaps: float = 1.0,
-        warm_em_iterations: int = 3,
+        warm_em_iterations: int = 10,
         error_guides: bool = True,
-        prior_estimator: bool = False,
+        prior_estimator: bool = True,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
@@ -204,8 +204,8 @@ class AdaptiveFiller(BodyPoseFiller):
         if not (self.rigid_bridging and self.self_validation):
             estimates, _, std, _ = self._estimators(take, spread)
             world = estimates[0]
-            for other in estimates[1:]:  # the later estimators, where they have an estimate, override
-                world = np.where(np.isnan(other), world, other)
+            if len(estimates) > 1:  # rigid bridging, where it has an estimate, overrides the Gaussian
+                world = np.where(np.isnan(estimates[1]), world, estimates[1])
             return world, std
         # Self-validation: hide more samples in gaps like the take's own, measure every
         # estimator there, combine by the measured errors. The validation take's pose model never
