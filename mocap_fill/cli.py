@@ -128,6 +128,7 @@ def describe(path: Path, marker_set_spec: str) -> str:
         f"{path}",
         f"  frames: {take.n_frames}  rate: {take.frame_rate:g} Hz  duration: {take.n_frames / take.frame_rate:.2f} s",
         f"  markers: {take.n_markers} ({take.marker_set.name}), observed {observed.mean():.1%} of samples",
+        f"  marker set: {' '.join(take.labels)}",
         "  marker  gaps  longest(frames)  missing",
     ]
     for column, label in enumerate(take.labels):
@@ -137,7 +138,7 @@ def describe(path: Path, marker_set_spec: str) -> str:
         lines.append(f"  {label:<8}{len(runs):>5}{longest:>17}{(~observed[:, column]).mean():>9.1%}{note}")
     if take.ignored_points:
         shown = ", ".join(take.ignored_points[:20]) + (", ..." if len(take.ignored_points) > 20 else "")
-        lines.append(f"  ignored points ({len(take.ignored_points)}, not in the marker set): {shown}")
+        lines.append(f"  ignored points ({len(take.ignored_points)}, not in the marker set or computed): {shown}")
     return "\n".join(lines)
 
 

@@ -12,6 +12,7 @@ from mocap_core.io.c3d_labels import match_points, subject_prefix, subjects_of
 from mocap_core.io.c3d_points import ezc3d_like, read_block, write_long
 from mocap_core.io.c3d_precheck import MAX_HEADER_FRAMES, C3DFormatError, C3DLayout, read_layout
 from mocap_core.io.files import atomic_write, file_sha256
+from mocap_core.io.virtual_points import scalar_points, virtual_labels
 from mocap_core.markerset import MarkerSet, canonical_label, infer_marker_set, is_unlabelled
 from mocap_core.take import Take
 
@@ -93,15 +94,22 @@ def marker_labels(path: str | Path) -> list[str]:
 
 
 def _marker_labels(c3d, subject: str | None = None) -> list[str]:
-    skip = _model_output_labels(c3d)
+    """The file's physical markers, by the rules of ``virtual_points``."""
     out: list[str] = []
-    for raw in point_labels(c3d):
+    columns: list[int] = []
+    for column, raw in enumerate(point_labels(c3d)):
         label = canonical_label(raw)
         if subject is not None and subject_prefix(raw) not in (subject, ""):
             continue
-        if label not in skip and not is_unlabelled(label) and label not in out:
+        if not is_unlabelled(label) and label not in out:
             out.append(label)
-    return out
+            columns.append(column)
+    skip = virtual_labels(out, _model_output_labels(c3d))
+    points = np.asarray(c3d["data"]["points"])
+    if points.ndim == 3 and points.shape[2]:
+        xyz = np.moveaxis(points[:3, columns], 0, -1).transpose(1, 0, 2)  # (frames, labels, 3)
+        skip |= scalar_points(out, np.where(np.isfinite(xyz), xyz, np.nan))
+    return [label for label in out if label not in skip]
 
 
 def infer_marker_set_from_files(paths: list[str | Path], name: str = "inferred") -> MarkerSet:
