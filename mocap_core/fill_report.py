@@ -58,6 +58,8 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
 
 
 def _reason(original: Take, result: FillResult, column: int, start: int, stop: int) -> str:
+    if original.labels[column] in original.absent_markers:
+        return "marker absent from the file (not written, not filled)"
     if not original.observed[:, column].any():
         return "marker never observed in the take and the method cannot estimate it"
     few = original.observed[start:stop].sum(axis=1) < 4

@@ -27,9 +27,13 @@ class FillResult:
 
 
 def merge_estimate(take: Take, estimate: np.ndarray, method: str) -> FillResult:
-    """Keep every observed sample bit-identical; take the estimate only where data is missing."""
+    """Keep every observed sample bit-identical; take the estimate only where data is missing.
+    Markers of the set that the file does not have at all are never filled: no output can
+    hold them where the file has no point, and counts must equal what is written."""
     observed = take.observed
     usable = ~np.isnan(estimate).any(axis=2)
+    if take.absent_markers:
+        usable[:, [take.marker_set.index(label) for label in take.absent_markers]] = False
     positions = np.where(observed[:, :, None], take.positions, np.where(usable[:, :, None], estimate, np.nan))
     filled = ~observed & usable
     return FillResult(take=take.with_positions(positions), filled=filled, unfilled=~observed & ~usable, method=method)

@@ -27,6 +27,7 @@ class Take:
     sha256: str = ""
     ignored_points: tuple[str, ...] = field(default=())
     first_frame: int = 0  # the file's first frame, 0-based (C3D numbers it first_frame + 1)
+    absent_markers: tuple[str, ...] = field(default=())  # of the set, not in the file at all
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.positions, dtype=np.float64)

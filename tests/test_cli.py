@@ -200,3 +200,26 @@ def test_one_frame_base_in_every_output(tmp_path):
     lwra = next(g for g in report["gap_list"] if g["marker"] == "LWRA")
     assert report["first_frame"] == 187 and (lwra["start_frame"], lwra["stop_frame"]) == (237, 267)
     assert read_take(tmp_path / "c3d" / "take.c3d", CMU41).first_frame == 186
+
+
+@pytest.mark.skipif(not (SHARED / "gait_pig").is_dir(), reason="../shared/data/gait_pig is not present")
+def test_markers_the_file_lacks_are_neither_filled_nor_counted(model_dir, tmp_path, capsys):
+    """A Plug-in-Gait take has 30 of the 41 CMU labels: the 11 others are not in the file, so
+    nothing is filled for them and the printed counts are what the output holds."""
+    import json
+    import re
+
+    path = SHARED / "gait_pig" / "HC002D06.c3d"
+    assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir), "--format", "parquet"]) == 0
+    line = capsys.readouterr().out
+    filled = int(re.search(r"filled (\d+) samples", line).group(1))
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(tmp_path / "HC002D06.parquet").to_pandas()
+    assert filled == int(table["filled"].sum())
+    absent = set(read_take(path, CMU41).absent_markers)
+    assert len(absent) == 11 and not table[table["marker"].isin(absent)]["filled"].any()
+    report = json.loads((tmp_path / "HC002D06.fill.json").read_text())
+    assert report["samples_filled"] == filled
+    reasons = {g["marker"]: g.get("reason", "") for g in report["gap_list"]}
+    assert all("absent from the file" in reasons[m] for m in absent)

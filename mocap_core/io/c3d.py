@@ -168,6 +168,7 @@ def _take(path: Path, c3d, positions: np.ndarray, marker_set: MarkerSet, subject
         sha256=sha,
         ignored_points=tuple(canonical_label(x) for i, x in enumerate(raw) if i not in used),
         first_frame=int(c3d["header"]["points"]["first_frame"]),
+        absent_markers=tuple(label for column, label in enumerate(marker_set.labels) if column not in matched),
     )
 
 
