@@ -94,3 +94,23 @@ def infer_marker_set(label_lists: Iterable[Sequence[str]], name: str = "inferred
     if not ordered:
         raise ValueError("the files share no marker labels")
     return MarkerSet(name, tuple(ordered))
+
+
+# A take goes to the model whose set best matches the file's physical markers, if any set
+# matches at least this well (shared markers / markers in either).
+MIN_SET_MATCH = 0.5
+
+
+def set_match(labels: Iterable[str], marker_set: MarkerSet) -> float:
+    """Jaccard overlap of a file's marker labels and a marker set: a Plug-in-Gait take shares
+    30 labels with cmu41 (0.43) but all 59 with pig59 (1.0)."""
+    mine, theirs = set(labels), set(marker_set.labels)
+    return len(mine & theirs) / len(mine | theirs) if mine | theirs else 0.0
+
+
+def best_marker_set(labels: Iterable[str], candidates: Iterable[MarkerSet]) -> MarkerSet | None:
+    """The candidate that matches ``labels`` best, or None if none reaches MIN_SET_MATCH."""
+    labels = list(labels)
+    scored = [(set_match(labels, c), c) for c in candidates]
+    scored = [(score, c) for score, c in scored if score >= MIN_SET_MATCH]
+    return max(scored, key=lambda item: item[0])[1] if scored else None

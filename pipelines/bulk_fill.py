@@ -14,39 +14,47 @@ from mocap_core.fill_report import gap_report
 from mocap_core.fillers.registry import build_filler, check_settings, filler_settings
 from mocap_core.io.c3d import C3DError
 from mocap_core.io.files import atomic_write, file_sha256
-from mocap_core.io.isolated import read_take_isolated, write_filled_c3d_isolated
+from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated, write_filled_c3d_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
 from mocap_core.io.parquet import write_result_parquet
-from mocap_core.take import MIN_SEEN_MARKER_SHARE
+from mocap_core.markerset import best_marker_set
 from pipelines import tracking
 
-FALLBACK_METHOD = "trial-pca"  # for takes outside the model's marker set: needs no training
+FALLBACK_METHOD = "trial-pca"  # for takes of a marker set no model knows: needs no training
 
 
 @task
-def fill_take_task(
-    source: str, relative: str, model_dir: str, model_version: str, outbox: str, method: str, settings: dict
-) -> dict:
-    """Fill one take into ``outbox/relative`` (its place in the inbox's tree); a take in another
-    marker set than the model's is filled by the model-free fallback on its own markers
-    instead (and the report says so)."""
+def fill_take_task(source: str, relative: str, models: dict, outbox: str, method: str, settings: dict) -> dict:
+    """Fill one take into ``outbox/relative`` (its place in the inbox's tree) with the model of
+    the marker set that best matches the file's physical markers (``models``: {set: [version,
+    directory]}); a take that matches no model's set is filled by the model-free fallback on
+    its own markers, and the report says so. Skipped if already filled the same way."""
     path, target = Path(source), Path(outbox) / relative
-    note = ""
     try:
-        model = _model(model_dir, (Path(model_dir) / "model.json").stat().st_mtime_ns)
-        take = read_take_isolated(path, model.marker_set_)  # a crash costs only this file
-        if take.seen_marker_share >= MIN_SEEN_MARKER_SHARE:
+        loaded = {
+            name: (version, _model(d, (Path(d) / "model.json").stat().st_mtime_ns))
+            for name, (version, d) in models.items()
+        }
+        chosen = best_marker_set(marker_labels_isolated(path), [m.marker_set_ for _, m in loaded.values()])
+        if chosen is not None:
+            version, model = loaded[chosen.name]
+            take = read_take_isolated(path, model.marker_set_)  # a crash costs only this file
             filler = build_filler(method, model, settings)
+            note = ""
         else:
-            note = f"marker set differs from the model's {model.marker_set_.name!r}: filled by {FALLBACK_METHOD}"
-            take = read_take_isolated(path)
+            version, take = "none", read_take_isolated(path)
             filler = build_filler(FALLBACK_METHOD)
+            known = ", ".join(sorted(loaded)) or "none"
+            note = f"no model for this take's marker set (models: {known}): filled by {FALLBACK_METHOD}"
+        if _already_done(path, target, _run_key(version, filler.method, filler_settings(filler))):
+            return {"file": relative, "status": "skipped"}
         result = filler.fill(take)
         write_filled_c3d_isolated(path, result.take, target)
         write_result_parquet(take, result, target.with_suffix(".parquet"))
         report = gap_report(take, result) | {
-            "model_version": model_version,
+            "model_version": version,
+            "marker_set": take.marker_set.name,
             "method": filler.method,
             "settings": filler_settings(filler),
             "note": note,
@@ -59,6 +67,7 @@ def fill_take_task(
         "file": relative,
         "status": "filled",
         "method": result.method,
+        "model_version": version,
         "filled": result.n_filled,
         "left": result.n_unfilled,
     }
@@ -106,25 +115,20 @@ def fill_flow(
 
 def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, settings: dict) -> dict:
     if model_dir is None:
-        champion = tracking.champion_model_dir()
-        if champion is None:
+        models = {name: [version, str(path)] for name, (version, path) in tracking.champions().items()}
+        if not models:
             raise ValueError("no champion model in the registry: train one first or pass --model")
-        version, model_path = champion
     else:
         model_path = Path(model_dir)
-        version = "dir:" + json.loads((model_path / "model.json").read_text())["files"]["arrays.npz"][:16]
+        meta = json.loads((model_path / "model.json").read_text())
+        models = {meta["marker_set"]["name"]: ["dir:" + meta["files"]["arrays.npz"][:16], str(model_path)]}
     out = Path(outbox)
     out.mkdir(parents=True, exist_ok=True)
     sources = sorted(p for p in Path(inbox).rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
-    relative = {p: p.relative_to(inbox) for p in sources}  # the outbox mirrors the inbox's tree
-    model = _model(str(model_path), (model_path / "model.json").stat().st_mtime_ns)
-    full_settings = filler_settings(build_filler(method, model, settings))
-    todo = [p for p in sources if not _already_done(p, out / relative[p], _run_key(version, method, full_settings))]
     futures = fill_take_task.map(
-        [str(p) for p in todo],
-        [str(relative[p]) for p in todo],
-        model_dir=unmapped(str(model_path)),
-        model_version=unmapped(version),
+        [str(p) for p in sources],
+        [str(p.relative_to(inbox)) for p in sources],  # the outbox mirrors the inbox's tree
+        models=unmapped(models),
         outbox=unmapped(str(out)),
         method=unmapped(method),
         settings=unmapped(settings),
@@ -132,12 +136,15 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
     records = [f.result() for f in futures]
     rejected = [r for r in records if r["status"] == "rejected"]
     summary = {
-        "model_version": version,
+        "models": {name: version for name, (version, _) in models.items()},
         "method": method,
-        "settings": full_settings,
+        "settings": settings,
         "inputs": len(sources),
-        "skipped_done": len(sources) - len(todo),
+        "skipped_done": sum(r["status"] == "skipped" for r in records),
         "filled": sum(r["status"] == "filled" for r in records),
+        "filled_by_model": {
+            v: sum(r.get("model_version") == v for r in records) for v in {r.get("model_version") for r in records} if v
+        },
         "rejected": rejected,
     }
     text = json.dumps(summary, indent=1)

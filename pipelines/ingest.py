@@ -8,7 +8,7 @@ from prefect import flow, task
 
 from mocap_core.io.c3d import C3DError
 from mocap_core.io.isolated import read_take_isolated
-from mocap_core.markerset import builtin_marker_set
+from mocap_core.markerset import BUILTIN_MARKER_SETS, builtin_marker_set
 from pipelines import settings, store
 from pipelines.manifest import ManifestError, read_manifest, resolve_entry
 
@@ -20,7 +20,8 @@ def ingest_take(entry, data_root: str | None, store_root: str, dataset: str) -> 
     if target.is_file() and store.stored_metadata(target).get("source_sha256") == entry.sha256:
         return {"take_id": entry.take_id, "status": "unchanged", "path": str(target)}
     source = resolve_entry(entry, Path(data_root) if data_root else None, settings.cache_dir())
-    take = read_take_isolated(source, builtin_marker_set(entry.marker_set) if entry.marker_set == "cmu41" else None)
+    named = builtin_marker_set(entry.marker_set) if entry.marker_set in BUILTIN_MARKER_SETS else None
+    take = read_take_isolated(source, named)  # 'file': the file's own physical markers
     store.write_take(take, target, take_id=entry.take_id, subject=entry.subject, dataset=dataset, split=entry.split)
     return {"take_id": entry.take_id, "status": "written", "path": str(target)}
 

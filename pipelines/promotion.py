@@ -37,7 +37,13 @@ def log_training_run(
 
 @task
 def promote(
-    run_id: str, version: str, new: bool, score: float, champion: tuple | None, champion_score: float | None
+    run_id: str,
+    marker_set: str,
+    version: str,
+    new: bool,
+    score: float,
+    champion: tuple | None,
+    champion_score: float | None,
 ) -> dict:
     """Set the champion or challenger alias and log the comparison in the run. A retrain that
     reproduced a registered model changes no alias."""
@@ -46,9 +52,10 @@ def promote(
         alias = "champion" if champion and champion[0] == version else "challenger"
     else:
         alias = "champion" if champion_score is None or score < champion_score else "challenger"
-        tracking.set_alias(version, alias)
+        tracking.set_alias(marker_set, version, alias)
     summary = {
         "run_id": run_id,
+        "registered_model": tracking.registered_name(marker_set),
         "version": version,
         "new_version": new,
         "alias": alias,
@@ -60,5 +67,7 @@ def promote(
             mlflow.log_metric("score.champion_mean_rmse_mm", champion_score)
         mlflow.set_tags({"alias": alias, "compared_with": champion[0] if champion else "none"})
         mlflow.log_dict(summary, "comparison.json")
-    get_run_logger().info("model version %s is %s (score %.1f mm, champion %s)", version, alias, score, champion_score)
+    get_run_logger().info(
+        "%s version %s is %s (score %.1f mm, champion %s)", marker_set, version, alias, score, champion_score
+    )
     return summary

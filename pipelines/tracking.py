@@ -1,4 +1,5 @@
-"""MLflow: runs, the pyfunc model and the registry's champion/challenger aliases."""
+"""MLflow: runs, the pyfunc model and the registry's champion/challenger aliases, one
+registered model per marker set (``mocap-fill-cmu41``, ``mocap-fill-pig59``, ...)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pandas as pd
 from pipelines import settings
 
 EXPERIMENT = "mocap-fill"
-REGISTERED_MODEL = "mocap-fill"
+REGISTERED_PREFIX = "mocap-fill-"
 PRIMARY_METHOD = "adaptive"
 
 
@@ -44,13 +45,24 @@ def primary_score(results: dict) -> float:
     return float(np.mean([c[PRIMARY_METHOD]["rmse_mm"] for c in cells]))
 
 
-def registered_version_of(identity: str) -> str | None:
+def registered_name(marker_set: str) -> str:
+    """The registered model of one marker set: each set has its own champion."""
+    return f"{REGISTERED_PREFIX}{marker_set}"
+
+
+def _marker_set_of(model_dir: Path) -> str:
+    import json
+
+    return json.loads((Path(model_dir) / "model.json").read_text())["marker_set"]["name"]
+
+
+def registered_version_of(identity: str, marker_set: str) -> str | None:
     """The registered version holding the model with this identity, if any."""
     import mlflow
     from mlflow.exceptions import MlflowException
 
     try:
-        versions = mlflow.MlflowClient().search_model_versions(f"name='{REGISTERED_MODEL}'")
+        versions = mlflow.MlflowClient().search_model_versions(f"name='{registered_name(marker_set)}'")
     except MlflowException:
         return None
     same = [v for v in versions if (v.tags or {}).get("model_identity") == identity]
@@ -66,7 +78,8 @@ def log_model_version(model_dir: Path, run_id: str) -> tuple[str, bool]:
     from mocap_core.io.model_store import model_identity
 
     identity = model_identity(model_dir)
-    existing = registered_version_of(identity)
+    marker_set = _marker_set_of(model_dir)
+    existing = registered_version_of(identity, marker_set)
     if existing is not None:
         mlflow.set_tag("duplicate_of_version", existing)
         return existing, False
@@ -80,7 +93,7 @@ def log_model_version(model_dir: Path, run_id: str) -> tuple[str, bool]:
         signature=signature,
         input_example=(example, {"frame_rate": 120.0}),
     )
-    version = mlflow.register_model(info.model_uri, REGISTERED_MODEL, tags={"model_identity": identity})
+    version = mlflow.register_model(info.model_uri, registered_name(marker_set), tags={"model_identity": identity})
     return str(version.version), True
 
 
@@ -110,14 +123,14 @@ def _example_and_signature(model_dir: Path):
     return example, ModelSignature(inputs=None, outputs=inferred.outputs, params=inferred.params)
 
 
-def champion_model_dir() -> tuple[str, Path] | None:
-    """(version, local model directory) of the current champion, or None."""
+def champion_model_dir(marker_set: str) -> tuple[str, Path] | None:
+    """(version, local model directory) of the marker set's current champion, or None."""
     import mlflow
     from mlflow.exceptions import MlflowException
 
     client = mlflow.MlflowClient()
     try:
-        version = client.get_model_version_by_alias(REGISTERED_MODEL, "champion")
+        version = client.get_model_version_by_alias(registered_name(marker_set), "champion")
     except MlflowException:
         return None
     local = Path(tempfile.mkdtemp(prefix="champion-"))
@@ -125,7 +138,16 @@ def champion_model_dir() -> tuple[str, Path] | None:
     return str(version.version), Path(path)
 
 
-def set_alias(version: str, alias: str) -> None:
+def champions() -> dict[str, tuple[str, Path]]:
+    """Every marker set's champion: {marker set: (version, local model directory)}."""
     import mlflow
 
-    mlflow.MlflowClient().set_registered_model_alias(REGISTERED_MODEL, alias, version)
+    names = [m.name for m in mlflow.MlflowClient().search_registered_models()]
+    sets = [n.removeprefix(REGISTERED_PREFIX) for n in names if n.startswith(REGISTERED_PREFIX)]
+    return {s: found for s in sets if (found := champion_model_dir(s)) is not None}
+
+
+def set_alias(marker_set: str, version: str, alias: str) -> None:
+    import mlflow
+
+    mlflow.MlflowClient().set_registered_model_alias(registered_name(marker_set), alias, version)

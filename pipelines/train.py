@@ -125,11 +125,14 @@ def train_flow(
         {"segmentation_s": t_segment, "forest_s": t_forest},
         results["settings"],
     )
-    champion = tracking.champion_model_dir()
+    import json
+
+    marker_set = json.loads((Path(model_dir) / "model.json").read_text())["marker_set"]["name"]
+    champion = tracking.champion_model_dir(marker_set)
     champion_score = None
     if champion is not None:
         champion_score = champion_score_task(str(champion[1]), test_paths, list(missing), list(seeds), fill_settings)
-    summary = promote(run_id, version, new, tracking.primary_score(results), champion, champion_score)
+    summary = promote(run_id, marker_set, version, new, tracking.primary_score(results), champion, champion_score)
     return summary | {"model_dir": str(model_dir)}
 
 
@@ -140,8 +143,11 @@ def retrain_flow(
     """Takes dropped in ``training_inbox`` are added (as training takes of ``subject``) to the
     manifests' data, the model is retrained and compared with the champion."""
     inbox = Path(training_inbox)
+    marker_set = read_manifest(manifest_paths[0]).entries[0].marker_set  # the new takes join that set
     entries = [
-        Entry(path.stem, subject, "training inbox", str(path.relative_to(inbox)), file_sha256(path), "train", "cmu41")
+        Entry(
+            path.stem, subject, "training inbox", str(path.relative_to(inbox)), file_sha256(path), "train", marker_set
+        )
         for path in sorted(p for p in inbox.rglob("*") if p.suffix.lower() == ".c3d")
     ]
     if not entries:

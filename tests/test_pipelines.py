@@ -13,7 +13,7 @@ import pytest
 from mocap_core.io.files import file_sha256
 from pipelines import settings
 from pipelines.manifest import ManifestError, read_manifest, resolve_entry
-from tests.conftest import ROOT, SAMPLES
+from tests.conftest import ROOT, SAMPLES, SHARED
 
 SAMPLE_MANIFEST = ROOT / "data_manifests" / "samples.csv"
 
@@ -138,9 +138,9 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     assert "rmse_mm.linear.S2" in run.data.metrics and "fill.adaptive.prior_frames" in run.data.params
     assert any(k.startswith("manifest.samples.sha256") for k in run.data.params)
     client = mlflow.MlflowClient()
-    assert str(client.get_model_version_by_alias("mocap-fill", "champion").version) == first["version"]
+    assert str(client.get_model_version_by_alias("mocap-fill-cmu41", "champion").version) == first["version"]
 
-    model = mlflow.pyfunc.load_model("models:/mocap-fill@champion")
+    model = mlflow.pyfunc.load_model("models:/mocap-fill-cmu41@champion")
     from mocap_core import CMU41, read_take
     from mocap_core.io.parquet import result_table
     from mocap_core.result import FillResult
@@ -187,7 +187,7 @@ def test_bulk_fill_rejects_bad_files_and_skips_done(home, flows, trained, tmp_pa
     assert "truncated" in summary["rejected"][0]["reason"]
     assert {p.name for p in outbox.iterdir()} >= {"good.c3d", "good.parquet", "good.fill.json", "rejected.json"}
     report = json.loads((outbox / "good.fill.json").read_text())
-    assert report["model_version"] == summary["model_version"]
+    assert report["model_version"] == summary["models"]["cmu41"] and report["marker_set"] == "cmu41"
     again = flows.fill_flow(str(inbox), str(outbox))
     assert again["skipped_done"] == 1 and again["filled"] == 0
     assert {p.name: p.read_bytes() for p in inbox.iterdir()} == before
@@ -336,3 +336,32 @@ def test_retrain_with_a_new_subject_registers_and_compares(home, flows, trained,
     assert int(run.data.params["train_takes"]) == 3  # the two sample training takes and the new one
     stored = home / "store" / "dataset=inbox_manifest" / "subject=new-subject" / "new_subject_take.parquet"
     assert stored.is_file()
+
+
+@pytest.mark.skipif(not (SHARED / "gait_pig").is_dir(), reason="../shared/data/gait_pig is not present")
+def test_each_marker_set_has_its_champion_and_takes_go_to_their_own(home, flows, trained, tmp_path):
+    """Training on the gait manifest crowns a pig59 champion beside the cmu41 one; a bulk fill
+    sends each take to the champion of its own set, and a take of a set with no model to the
+    model-free fallback, saying so."""
+    from pipelines.manifest import write_manifest
+
+    gait = read_manifest(ROOT / "data_manifests" / "gait_pig.csv")
+    train = [e for e in gait.entries if e.split == "train"][:4]
+    test = [e for e in gait.entries if e.split == "test"][:1]
+    small = write_manifest(tmp_path / "gait_small.csv", train + test, gait.data_root)
+    summary = flows.train_flow([str(small)], str(home / "store"), missing=[5], seeds=[0])
+    assert summary["registered_model"] == "mocap-fill-pig59" and summary["alias"] == "champion"
+    inbox, outbox = tmp_path / "inbox", tmp_path / "outbox"
+    inbox.mkdir()
+    shutil.copy(SAMPLES / "85_02.c3d", inbox / "cmu.c3d")
+    shutil.copy(gait.data_root / test[0].path, inbox / "gait.c3d")
+    shutil.copy(SHARED / "c3d_zoo" / "ktk_walkingOptiTrack.c3d", inbox / "other.c3d")
+    batch = flows.fill_flow(str(inbox), str(outbox))
+    assert set(batch["models"]) >= {"cmu41", "pig59"} and batch["filled"] == 3, batch
+    reports = {name: json.loads((outbox / f"{name}.fill.json").read_text()) for name in ("cmu", "gait", "other")}
+    assert reports["cmu"]["marker_set"] == "cmu41" and reports["cmu"]["model_version"] == batch["models"]["cmu41"]
+    assert reports["gait"]["marker_set"] == "pig59" and reports["gait"]["model_version"] == batch["models"]["pig59"]
+    assert reports["gait"]["markers"] == 59 and reports["gait"]["method"] == "adaptive"
+    assert (
+        reports["other"]["method"] == "trial-pca" and "no model for this take's marker set" in reports["other"]["note"]
+    )
