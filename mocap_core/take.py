@@ -97,3 +97,26 @@ def gap_runs(observed_column: np.ndarray) -> list[tuple[int, int]]:
     starts = np.flatnonzero(edges == 1)
     stops = np.flatnonzero(edges == -1)
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def model_mismatch(take: Take, file_labels: list[str]) -> str | None:
+    """Why a model of ``take.marker_set`` should not fill this take, or None. The one rule of
+    the CLI (which refuses) and the bulk flow (which falls back): the file's physical markers
+    must match the set (``set_match`` at least MIN_SET_MATCH) and at least half of the set's
+    markers must be seen somewhere in the take."""
+    from mocap_core.markerset import MIN_SET_MATCH, set_match
+
+    match = set_match(file_labels, take.marker_set)
+    if match < MIN_SET_MATCH:
+        unknown = len(set(file_labels) - set(take.labels))
+        return (
+            f"its markers are another set than the model's {take.marker_set.name!r} ({match:.0%} shared; "
+            f"{len(take.absent_markers)} of the model's markers absent, {unknown} the model does not know)"
+        )
+    if take.seen_marker_share < MIN_SEEN_MARKER_SHARE:
+        unseen = [label for label, seen in zip(take.labels, take.observed.any(axis=0), strict=True) if not seen]
+        return (
+            f"lacks {len(unseen)} of the model's {take.n_markers} markers "
+            f"({', '.join(unseen[:8])}{', ...' if len(unseen) > 8 else ''})"
+        )
+    return None

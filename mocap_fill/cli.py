@@ -14,13 +14,13 @@ from mocap_core.fillers.parameters import coerce_params, parse_assignments, pars
 from mocap_core.fillers.registry import METHODS, build_methods, check_settings, filler_settings
 from mocap_core.io.c3d import C3DError
 from mocap_core.io.files import atomic_write
-from mocap_core.io.isolated import read_take_isolated, write_filled_c3d_isolated
+from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated, write_filled_c3d_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import save_model
 from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
-from mocap_core.take import MIN_SEEN_MARKER_SHARE, Take, gap_runs
+from mocap_core.take import Take, gap_runs, model_mismatch
 from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
 
 
@@ -64,12 +64,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _check_markers(take: Take, path: Path) -> None:
-    absent = [label for label, seen in zip(take.labels, take.observed.any(axis=0), strict=True) if not seen]
-    if take.seen_marker_share < MIN_SEEN_MARKER_SHARE:
-        raise C3DError(
-            f"{path}: lacks {len(absent)} of the model's {take.n_markers} markers "
-            f"({', '.join(absent[:8])}{', ...' if len(absent) > 8 else ''})"
-        )
+    reason = model_mismatch(take, marker_labels_isolated(path))
+    if reason:
+        raise C3DError(f"{path}: {reason}")
 
 
 def cmd_fill(args: argparse.Namespace) -> int:
@@ -95,7 +92,8 @@ def cmd_fill(args: argparse.Namespace) -> int:
                 claimed[target] = path
                 # untrusted files are read and written in a child: a crash costs only that file
                 take = read_take_isolated(path, marker_set or _marker_set_option(args.marker_set, path))
-                _check_markers(take, path)
+                if marker_set is not None:  # a model's set: the file must be of that set
+                    _check_markers(take, path)
                 result = filler.fill(take)
                 if args.format == "trc":
                     write_trc(result.take, target)

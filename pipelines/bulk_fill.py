@@ -19,6 +19,7 @@ from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
 from mocap_core.io.parquet import write_result_parquet
 from mocap_core.markerset import best_marker_set
+from mocap_core.take import model_mismatch
 from pipelines import tracking
 
 FALLBACK_METHOD = "trial-pca"  # for takes of a marker set no model knows: needs no training
@@ -36,10 +37,11 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
             name: (version, _model(d, (Path(d) / "model.json").stat().st_mtime_ns))
             for name, (version, d) in models.items()
         }
-        chosen = best_marker_set(marker_labels_isolated(path), [m.marker_set_ for _, m in loaded.values()])
-        if chosen is not None:
+        labels = marker_labels_isolated(path)  # a crash costs only this file
+        chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()])
+        take = read_take_isolated(path, chosen) if chosen is not None else None
+        if take is not None and model_mismatch(take, labels) is None:
             version, model = loaded[chosen.name]
-            take = read_take_isolated(path, model.marker_set_)  # a crash costs only this file
             filler = build_filler(method, model, settings)
             note = ""
         else:

@@ -118,7 +118,7 @@ def test_uncertain_samples_can_be_left_missing(model_dir, gapped_file, tmp_path,
 def test_fill_refuses_a_take_of_another_marker_set(model_dir, tmp_path, capsys):
     path = SHARED / "c3d_zoo" / "btk_Eb015pi_pc_int.c3d"  # none of the 41 CMU markers
     assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir)]) == 1
-    assert "lacks" in capsys.readouterr().err
+    assert "another set than the model's" in capsys.readouterr().err
     assert [p.name for p in tmp_path.iterdir()] == [".mocap-fill.lock"]  # no output, only the lock
 
 
@@ -202,24 +202,37 @@ def test_one_frame_base_in_every_output(tmp_path):
     assert read_take(tmp_path / "c3d" / "take.c3d", CMU41).first_frame == 186
 
 
-@pytest.mark.skipif(not (SHARED / "gait_pig").is_dir(), reason="../shared/data/gait_pig is not present")
 def test_markers_the_file_lacks_are_neither_filled_nor_counted(model_dir, tmp_path, capsys):
-    """A Plug-in-Gait take has 30 of the 41 CMU labels: the 11 others are not in the file, so
-    nothing is filled for them and the printed counts are what the output holds."""
+    """A copy of 85_02 whose file has five of the 41 CMU labels renamed: those five markers are
+    not in the file, so nothing is filled for them and the printed counts are what is written."""
     import json
     import re
 
-    path = SHARED / "gait_pig" / "HC002D06.c3d"
-    assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir), "--format", "parquet"]) == 0
-    line = capsys.readouterr().out
-    filled = int(re.search(r"filled (\d+) samples", line).group(1))
+    import ezc3d
     import pyarrow.parquet as pq
 
-    table = pq.read_table(tmp_path / "HC002D06.parquet").to_pandas()
-    assert filled == int(table["filled"].sum())
+    c3d = ezc3d.c3d(str(SAMPLES / "85_02.c3d"))
+    labels = list(c3d["parameters"]["POINT"]["LABELS"]["value"])
+    renamed = {labels[i]: f"EXTRA{i}" for i in range(5)}
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = [renamed.get(x, x) for x in labels]
+    path = tmp_path / "partial.c3d"
+    c3d.write(str(path))
+    out = tmp_path / "out"
+    assert main(["fill", str(path), "--out", str(out), "--model", str(model_dir), "--format", "parquet"]) == 0
+    filled = int(re.search(r"filled (\d+) samples", capsys.readouterr().out).group(1))
+    table = pq.read_table(out / "partial.parquet").to_pandas()
     absent = set(read_take(path, CMU41).absent_markers)
-    assert len(absent) == 11 and not table[table["marker"].isin(absent)]["filled"].any()
-    report = json.loads((tmp_path / "HC002D06.fill.json").read_text())
+    assert absent == {x.split(":")[-1] for x in renamed} and filled == int(table["filled"].sum())
+    assert not table[table["marker"].isin(absent)]["filled"].any()
+    report = json.loads((out / "partial.fill.json").read_text())
     assert report["samples_filled"] == filled
     reasons = {g["marker"]: g.get("reason", "") for g in report["gap_list"]}
     assert all("absent from the file" in reasons[m] for m in absent)
+
+
+@pytest.mark.skipif(not (SHARED / "gait_pig").is_dir(), reason="../shared/data/gait_pig is not present")
+def test_a_take_of_another_marker_set_is_refused_even_if_labels_overlap(model_dir, tmp_path, capsys):
+    """Plug-in-Gait shares 30 labels with cmu41 (LFHD, C7, LKNE, ...) but places them elsewhere."""
+    path = SHARED / "gait_pig" / "HC002D06.c3d"
+    assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir)]) == 1
+    assert "its markers are another set than the model's 'cmu41' (43% shared" in capsys.readouterr().err
