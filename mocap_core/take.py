@@ -82,6 +82,14 @@ class Take:
         pos[np.asarray(remove, dtype=bool)] = np.nan
         return replace(self, positions=pos)
 
+    def in_order(self, labels: list[str]) -> Take:
+        """The markers named in ``labels`` (those the take has), in that order."""
+        keep = [label for label in labels if label in self.marker_set.labels]
+        columns = [self.marker_set.index(label) for label in keep]
+        marker_set = MarkerSet(self.marker_set.name, tuple(keep))
+        absent = tuple(label for label in self.absent_markers if label in keep)
+        return replace(self, positions=self.positions[:, columns], marker_set=marker_set, absent_markers=absent)
+
     @property
     def seen_marker_share(self) -> float:
         """Share of the marker set observed in at least one frame."""

@@ -95,8 +95,8 @@ def cmd_fill(args: argparse.Namespace) -> int:
                 if marker_set is not None:  # a model's set: the file must be of that set
                     _check_markers(take, path)
                 result = filler.fill(take)
-                if args.format == "trc":
-                    write_trc(result.take, target)
+                if args.format == "trc":  # the file's own column order, whichever method filled it
+                    write_trc(result.take.in_order(marker_labels_isolated(path)), target)
                 elif args.format == "parquet":
                     write_result_parquet(take, result, target)
                 else:

@@ -46,13 +46,26 @@ def test_fill_writes_c3d_with_the_gaps_filled(method, model_dir, gapped_file, tm
     assert rmse_per_marker(truth.positions, out.positions, removed) > 0.0
 
 
+def test_trc_columns_are_the_same_for_every_method(model_dir, gapped_file, tmp_path):
+    path, _, _ = gapped_file
+    headers = {}
+    for method in ("adaptive", "spline"):
+        out = tmp_path / method
+        args = ["fill", str(path), "--out", str(out), "--method", method, "--format", "trc"]
+        assert main(args + (["--model", str(model_dir)] if method == "adaptive" else [])) == 0
+        headers[method] = (out / "85_02.trc").read_text().splitlines()[3]
+    assert headers["adaptive"] == headers["spline"]
+
+
 def test_fill_trc_output(model_dir, gapped_file, tmp_path):
     path, truth, _ = gapped_file
     assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir), "--format", "trc"]) == 0
     lines = (tmp_path / "85_02.trc").read_text().splitlines()
     assert lines[0].startswith("PathFileType\t4\t(X/Y/Z)")
     assert lines[2].split("\t")[2:4] == [str(truth.n_frames), "41"]
-    assert lines[3].split("\t")[2] == "LFHD"
+    from mocap_core.io.c3d import marker_labels
+
+    assert lines[3].split("\t")[2] == marker_labels(path)[0]  # the file's own column order
     first = lines[6].split("\t")
     assert first[0] == "1" and len(first) == 2 + 3 * 41
 
