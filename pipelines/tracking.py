@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+import mocap_core
 from pipelines import settings
 
 EXPERIMENT = "mocap-fill"
@@ -43,6 +44,16 @@ def primary_score(results: dict) -> float:
     """Mean RMSE of the primary method over the protocol's N: the number champions are chosen by."""
     cells = results["scenarios"]["protocol"].values()
     return float(np.mean([c[PRIMARY_METHOD]["rmse_mm"] for c in cells]))
+
+
+SERVING_PACKAGES = ("mlflow", "numpy", "scipy", "scikit-learn", "ezc3d", "pandas", "pyarrow")
+
+
+def serving_requirements() -> list[str]:
+    """The PyPI packages the logged model needs, pinned to the versions it was logged with."""
+    from importlib import metadata
+
+    return [f"{name}=={metadata.version(name)}" for name in SERVING_PACKAGES]
 
 
 def registered_name(marker_set: str) -> str:
@@ -89,7 +100,10 @@ def log_model_version(model_dir: Path, run_id: str) -> tuple[str, bool]:
         name="model",
         python_model=str(Path(__file__).with_name("pyfunc_model.py")),  # models from code: no pickle
         artifacts={"model_dir": str(model_dir)},
-        pip_requirements=["mocap-fill"],
+        # the package travels with the model (it is on no public index), so `mlflow models
+        # serve` can build its environment from PyPI alone
+        code_paths=[str(Path(mocap_core.__file__).resolve().parent)],
+        pip_requirements=serving_requirements(),
         signature=signature,
         input_example=(example, {"frame_rate": 120.0}),
     )
