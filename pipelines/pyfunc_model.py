@@ -43,13 +43,21 @@ def take_from_frame(model_input: pd.DataFrame, marker_set, rate: float):
     return frames, Take(positions=xyz, marker_set=marker_set, frame_rate=rate)
 
 
+def _nullable(values: np.ndarray) -> pd.Series:
+    """Floats with None (JSON null) where missing: MLflow's REST server would write NaN, which
+    is not JSON. ``.astype(float)`` gives NaN back in pandas."""
+    return pd.Series(values, dtype=object).where(~np.isnan(values), None)
+
+
 def filled_frame(frames: np.ndarray, result) -> pd.DataFrame:
     labels = list(result.take.labels)
     out = pd.DataFrame({"frame": np.repeat(frames, len(labels)), "marker": np.tile(labels, len(frames))})
     filled = result.take.positions.reshape(-1, 3)
-    out["x"], out["y"], out["z"] = filled[:, 0], filled[:, 1], filled[:, 2]
+    for axis, name in enumerate("xyz"):
+        out[name] = _nullable(filled[:, axis])
     out["filled"] = result.filled.ravel()
-    out["std_mm"] = result.std_mm.ravel() if result.std_mm is not None else np.nan
+    std = result.std_mm.ravel() if result.std_mm is not None else np.full(len(out), np.nan)
+    out["std_mm"] = _nullable(std)
     return out
 
 

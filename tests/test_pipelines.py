@@ -158,9 +158,17 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     with pytest.raises(ValueError, match="give the frame rate"):
         model.predict(frame[["frame", "marker", "x", "y", "z"]])
     out = model.predict(frame[["frame", "marker", "x", "y", "z"]], params={"frame_rate": 120.0})
+    import io
+
+    from mlflow.pyfunc.scoring_server import predictions_to_json
+
+    served = io.StringIO()
+    predictions_to_json(out, served)  # what `mlflow models serve` sends back
+    rows = json.loads(served.getvalue(), parse_constant=lambda c: pytest.fail(f"{c} is not JSON"))["predictions"]
+    assert len(rows) == len(out) and any(r["std_mm"] is None for r in rows)
     prefixed = frame.assign(marker="Male:" + frame["marker"].astype(str))[["frame", "marker", "x", "y", "z"]]
     slow = model.predict(prefixed, params={"frame_rate": 120.0, "n_em_iterations": 1})
-    assert int(slow["filled"].sum()) == 100 and not np.allclose(slow["x"], out["x"])
+    assert int(slow["filled"].sum()) == 100 and not np.allclose(slow["x"].astype(float), out["x"].astype(float))
     assert int(out["filled"].sum()) == 100 and out[["x", "y", "z"]].notna().all().all()
 
 
