@@ -1,7 +1,7 @@
-"""The subject-adaptive filler: two estimators of every missing sample, the take's own pose
-Gaussian and rigid bridging from the take's near-rigid marker neighbourhoods, combined by
-their errors measured on the take itself; spline for very short gaps; a standard deviation
-for every filled sample.
+"""The subject-adaptive filler: three estimators of every missing sample (the take's own pose
+Gaussian, rigid bridging from the take's near-rigid marker neighbourhoods, the trained
+model's estimate) combined by their errors measured on the take itself; spline for very
+short gaps; a standard deviation for every filled sample.
 
 1. Gaussian estimator. Poses go to the body frame (as for Liu & McMillan). A full-covariance
    Gaussian of the take's poses is fitted by EM with its missing samples handled exactly (no
@@ -19,20 +19,22 @@ for every filled sample.
    varies least over the take (head band, pelvis, shoe, ...) carry it across the gap by the
    weighted least-squares rigid motion from each gap border, blended in time: what Vicon's
    and Qualisys' rigid-body fill do, with the clusters learnt from the take.
-3. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's own gap pattern,
-   shifted in time, hides observed samples; both estimators fill that validation take; their
+3. The trained model's own estimate (``prior_estimator``: the prior model's global PCA of the
+   training poses), a third member that generalises across subjects where the take says little.
+4. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's own gap pattern,
+   shifted in time, hides observed samples; the estimators fill that validation take; their
    errors, binned by distance from the gap borders, per marker and against each estimator's
    per-sample guide (the Gaussian's model variance, the donors' rigidity residual), give an
    error model; the estimates are combined with the minimum-variance weights of the measured
    error covariance, and the reported std is the combination's, calibrated on the validation
    errors. The take's EM starts from the validation take's model (``warm_em_iterations``).
+   Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
    Markers never observed in the take have no validation samples and no rigid estimate: they
-   get the Gaussian estimate, with the std of the validation's farthest-from-border bin.
-4. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
+   combine the other two by the statistics of the validation's farthest-from-border bin.
+5. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
 
 Switches for the ablation: ``use_take_statistics``, ``border_correction``, ``rigid_bridging``,
-``self_validation`` (off: rigid where it has an estimate, else Gaussian), ``error_guides``,
-``prior_estimator`` (the prior model's global-PCA estimate as a third member; off: LOSO mixed).
+``self_validation``, ``error_guides``, ``prior_estimator``; benchmarks/ablation.py measures each.
 """
 
 from __future__ import annotations
