@@ -42,6 +42,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import SplineInterpolationFiller
@@ -170,7 +171,9 @@ class AdaptiveFiller(BodyPoseFiller):
     def fill(self, take: Take) -> FillResult:
         if not hasattr(self, "body_space_"):
             self.fit()
-        world, std = self._combined(take)
+        # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
+        with threadpool_limits(limits=1, user_api="blas"):
+            world, std = self._combined(take)
         world = self._short_gaps_by_spline(take, world)
         result = merge_estimate(take, world, self.method)
         std = np.where(result.filled, std, np.nan)
