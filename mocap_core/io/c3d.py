@@ -105,7 +105,10 @@ def _marker_labels(c3d, subject: str | None = None) -> list[str]:
             out.append(label)
             columns.append(column)
     skip = virtual_labels(out, _model_output_labels(c3d))
-    points = np.asarray(c3d["data"]["points"])
+    try:
+        points = np.asarray(c3d["data"]["points"])
+    except KeyError:  # a long take opened for its parameters only: the label rules decide
+        points = np.empty((0, 0, 0))
     if points.ndim == 3 and points.shape[2]:
         xyz = np.moveaxis(points[:3, columns], 0, -1).transpose(1, 0, 2)  # (frames, labels, 3)
         skip |= scalar_points(out, np.where(np.isfinite(xyz), xyz, np.nan))
