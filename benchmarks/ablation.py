@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import pickle
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -27,11 +26,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine, subject_of
 
-from mocap_core import CMU41, LiuMcMillanFiller, SplineInterpolationFiller
+from mocap_core import CMU41, LiuMcMillanFiller
 from mocap_core.evaluation.scoring import evaluate
 from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.fillers.parameters import parse_assignments, parse_int_list
+from mocap_core.fillers.registry import build_filler, check_settings
 from mocap_core.io.c3d import read_take
+from mocap_core.io.model_store import load_model, save_model
 from mocap_core.markerset import PIG59
 
 _BASE = dict(
@@ -55,23 +56,17 @@ VARIANTS = {
 }
 
 
-def _kalman():
-    from mocap_core.fillers.kalman import KalmanSmootherFiller  # a colleague's module, still in progress
-
-    return KalmanSmootherFiller()
-
-
 def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMillanFiller:
-    """LiuMcMillanFiller trained on ``train``; pickled under ``cache`` (keyed by the training
-    files' hashes) so that repeated LOSO runs train each fold once."""
+    """LiuMcMillanFiller trained on ``train``; saved as a model directory under ``cache``
+    (keyed by the training files' hashes; loaded without pickle) so that repeated LOSO runs
+    train each fold once."""
     key = hashlib.sha256("".join(sorted(t.sha256 for t in train)).encode()).hexdigest()[:16]
-    path = Path(cache) / f"liu_{data}_{subject}_{key}.pkl" if cache else None
-    if path is not None and path.exists():
-        return pickle.loads(path.read_bytes())
+    path = Path(cache) / f"liu_{data}_{subject}_{key}" if cache else None
+    if path is not None and (path / "model.json").is_file():
+        return load_model(path)
     model = LiuMcMillanFiller(seed=0).fit(train)
     if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_bytes(pickle.dumps(model))
+        save_model(model, path)
     return model
 
 
@@ -88,9 +83,9 @@ def main() -> int:
     parser.add_argument("--cache", default="/tmp/mocap_fill_ablation_cache", help="trained priors ('' = none)")
     parser.add_argument("--train-only", action="store_true", help="train (and cache) the priors, no evaluation")
     args = parser.parse_args()
-    extra = {k: float(v) for k, v in (s.split("=", 1) for s in args.set)}
-    missing = [int(x) for x in args.missing.split(",")]
-    seeds = [int(x) for x in args.seeds.split(",")]
+    extra = check_settings("adaptive", parse_assignments(args.set, "--set"))
+    missing = parse_int_list(args.missing)
+    seeds = parse_int_list(args.seeds)
     marker_set, subject = (CMU41, subject_of) if args.data == "cmu41" else (PIG59, lambda name: name[:5])
     takes = {p.name: read_take(p, marker_set) for p in sorted((DATA / args.data).glob("*.c3d"))}
     folds = defaultdict(list)
@@ -110,13 +105,7 @@ def main() -> int:
             continue
         methods = {}
         for name in filter(None, args.baselines.split(",")):
-            methods[name] = {
-                "trial-pca": TrialPCAFiller,
-                "kalman": _kalman,
-                "spline": SplineInterpolationFiller,
-                "global-pca": liu.as_global_pca,
-                "liu2006": lambda m=liu: m,
-            }[name]()
+            methods[name] = build_filler(name, liu)
         for variant in args.variants.split(","):
             methods[variant] = AdaptiveFiller(prior_model=liu, **(VARIANTS[variant] | extra))
         order = list(methods)
