@@ -177,21 +177,6 @@ def test_fill_keeps_its_promises_for_random_gaps(liu_model_small, sample_takes, 
         np.testing.assert_array_equal(result.filled | result.unfilled, ~obs)
 
 
-def test_precision_form_em_and_covariance_form_em_agree(liu_model_small, sample_takes):
-    from mocap_core.kernels import gaussian, precision
-    from mocap_core.kernels.subspace import pattern_groups
-
-    gapped, _ = _gapped(sample_takes["85_02.c3d"], 10)
-    body, _, enough = liu_model_small.body_space_.body_poses(gapped, 4)
-    body = body[enough]
-    groups = pattern_groups(np.isnan(body))
-    prior = liu_model_small.body_space_.pose_prior
-    a = gaussian.fit_gaussian_map(body, prior, 200.0, n_iterations=4, groups=groups)
-    b = precision.fit_gaussian_map(body, prior, 200.0, n_iterations=4, groups=groups)
-    np.testing.assert_allclose(b.mean, a.mean, atol=1e-6)
-    np.testing.assert_allclose(b.covariance, a.covariance, atol=1e-4 * np.abs(a.covariance).max())
-
-
 def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, held_out):
     """Share of errors within 1 and 2 std against the 68 / 95 % of a calibrated Gaussian, for
     the self-validated std and for the Gaussian model's own std (previous default)."""

@@ -1,6 +1,6 @@
 """The Gaussian pose model's conditionals and MAP EM in precision form: the same results as
-``mocap_core.kernels.gaussian`` (tested equal), at a fraction of the cost when few markers
-are missing.
+the covariance form (tested equal to a direct EM over frames), at a fraction of the cost
+when few markers are missing.
 
 For x ~ N(mu, C) with precision P = C^-1, the missing block given the observed one is
 
@@ -70,7 +70,7 @@ def fit_gaussian_map(
 ) -> GaussianModel:
     """EM for the MAP Gaussian of ``data`` (NaN where missing) under a conjugate prior worth
     ``prior_frames`` frames of covariance and ``mean_prior_frames`` frames of mean, on
-    per-pattern sufficient statistics (as ``gaussian.fit_gaussian_map``), from ``start``
+    per-pattern sufficient statistics (observed sums and scatter, fixed across iterations), from ``start``
     (default: the prior)."""
     n, d = data.shape
     if groups is None:
