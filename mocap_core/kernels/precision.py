@@ -35,30 +35,6 @@ def _regression(precision: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray
     return m_idx, o_idx, gain_t, cond
 
 
-def conditional(data: np.ndarray, model: GaussianModel, groups=None) -> tuple[np.ndarray, np.ndarray]:
-    """Posterior mean of the missing coordinates given the observed ones, per frame, and the
-    posterior variance of every coordinate (0 where observed)."""
-    if groups is None:
-        groups = pattern_groups(np.isnan(data))
-    out = data.copy()
-    variance = np.zeros_like(data)
-    precision = None
-    for observed, rows in groups:
-        if observed.all():
-            continue
-        if not observed.any():
-            out[rows] = model.mean
-            variance[rows] = np.diag(model.covariance)
-            continue
-        if precision is None:
-            precision = _precision(model.covariance)
-        m_idx, o_idx, gain_t, cond = _regression(precision, observed)
-        centred = data[np.ix_(rows, o_idx)] - model.mean[o_idx]
-        out[np.ix_(rows, m_idx)] = model.mean[m_idx] + centred @ gain_t.T
-        variance[np.ix_(rows, m_idx)] = np.maximum(np.diag(cond), 0.0)
-    return out, variance
-
-
 def fit_gaussian_map(
     data: np.ndarray,
     prior: GaussianModel,
