@@ -23,8 +23,9 @@ def configure(folder: str | Path | None = None) -> Path:
         (root / sub).mkdir(parents=True, exist_ok=True)
     defaults = {
         "PREFECT_HOME": str(root / "prefect"),
-        # The ephemeral server needs ~13 s on a fresh database here; the default 20 s is tight.
-        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "120",
+        # The ephemeral server needs ~13 s on a fresh database here, over 120 s on a busy machine;
+        # the default 20 s is tight.
+        "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "300",
         "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
         "PREFECT_LOGGING_LEVEL": "WARNING",
         "MLFLOW_TRACKING_URI": f"sqlite:///{root / 'mlflow.db'}",
