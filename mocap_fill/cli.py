@@ -11,7 +11,7 @@ from pathlib import Path
 from mocap_core.fill_report import gap_report
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.parameters import coerce_params, parse_assignments, parse_int_list
-from mocap_core.fillers.registry import METHODS, build_methods, check_settings, filler_settings
+from mocap_core.fillers.registry import METHODS, check_settings, filler_settings
 from mocap_core.io.c3d import C3DError
 from mocap_core.io.files import atomic_write
 from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated, write_filled_c3d_isolated
@@ -20,6 +20,7 @@ from mocap_core.io.model_store import save_model
 from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
+from mocap_core.methods import build_methods
 from mocap_core.take import Take, gap_runs, model_mismatch
 from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
 

@@ -3,7 +3,7 @@ import pytest
 
 from mocap_core import CMU41, read_take
 from mocap_core.evaluation.protocol import rmse_per_marker
-from mocap_core.fillers.registry import build_methods
+from mocap_core.methods import build_methods
 from mocap_fill.cli import main
 from tests.conftest import SAMPLES, SHARED
 

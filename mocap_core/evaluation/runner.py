@@ -8,9 +8,10 @@ from pathlib import Path
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.evaluation.report import write_report
 from mocap_core.evaluation.scoring import evaluate, per_frame_error, stage_timings, trajectory_case
-from mocap_core.fillers.registry import build_methods, filler_settings
+from mocap_core.fillers.registry import filler_settings
 from mocap_core.io.c3d import read_take
 from mocap_core.io.model_store import read_metadata
+from mocap_core.methods import build_methods
 
 TRAJECTORY_MARKERS = ("LWRA", "RWRA", "LANK")
 

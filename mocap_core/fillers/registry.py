@@ -21,8 +21,6 @@ from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.parameters import coerce_params
 from mocap_core.fillers.trial_pca import TrialPCAFiller
-from mocap_core.io.model_store import load_model, read_metadata
-from mocap_core.markerset import MarkerSet
 
 _FILLER_CLASSES: tuple[type[BaseEstimator], ...] = (
     AdaptiveFiller,
@@ -42,7 +40,7 @@ _NOT_SETTINGS = ("prior_model",)
 
 def fill_time_defaults(method: str) -> dict[str, object]:
     """The settings ``method`` accepts at fill time, with their defaults."""
-    cls = _filler_class(method)
+    cls = filler_class(method)
     params = cls().get_params(deep=False)
     allowed = getattr(cls, "FILL_TIME_PARAMS", None)
     return {k: v for k, v in params.items() if k not in _NOT_SETTINGS and (allowed is None or k in allowed)}
@@ -60,7 +58,7 @@ def filler_settings(filler: BaseEstimator) -> dict[str, object]:
 
 def build_filler(method: str, model: BodyPoseFiller | None = None, settings: Mapping | None = None) -> BaseEstimator:
     """A ready-to-fill filler: trained ones from ``model``, with ``settings`` applied."""
-    cls = _filler_class(method)
+    cls = filler_class(method)
     typed = check_settings(method, settings)
     if method not in MODEL_METHODS:
         return cls(**typed)
@@ -75,22 +73,7 @@ def build_filler(method: str, model: BodyPoseFiller | None = None, settings: Map
     return copy.copy(model).set_params(**typed)  # shares the fitted arrays
 
 
-def build_methods(
-    names: list[str], model_dir: str | None, settings: Mapping[str, Mapping] | None = None
-) -> tuple[dict[str, BaseEstimator], MarkerSet | None]:
-    """Fillers by name (settings per method name), and the model's marker set when a model is given."""
-    for name in names:
-        _filler_class(name)
-    needing = [n for n in names if n in MODEL_METHODS]
-    if needing and not model_dir:
-        raise ValueError(f"method(s) {', '.join(needing)} need --model MODEL_DIR")
-    model = load_model(model_dir) if needing else None
-    marker_set = MarkerSet.from_dict(read_metadata(model_dir)["marker_set"]) if model_dir else None
-    settings = settings or {}
-    return {name: build_filler(name, model, settings.get(name)) for name in names}, marker_set
-
-
-def _filler_class(method: str) -> type[BaseEstimator]:
+def filler_class(method: str) -> type[BaseEstimator]:
     if method not in FILLERS:
         raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     return FILLERS[method]
