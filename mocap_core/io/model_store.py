@@ -74,7 +74,8 @@ def save_model(model: GlobalPCAFiller, directory: str | Path) -> Path:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     arrays_path = directory / ARRAYS_FILE
-    atomic_write(arrays_path, lambda tmp: np.savez_compressed(open(tmp, "wb"), **_state_arrays(model)))
+    arrays = _state_arrays(model)
+    atomic_write(arrays_path, lambda tmp: np.savez_compressed(str(tmp), **arrays))  # tmp ends in .npz
     meta = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
