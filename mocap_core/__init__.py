@@ -3,6 +3,7 @@
 from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.global_pca import GlobalPCAFiller
 from mocap_core.fillers.interpolation import LinearInterpolationFiller, SplineInterpolationFiller
+from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.io.c3d import C3DError, read_take, write_filled_c3d
@@ -16,6 +17,7 @@ __all__ = [
     "C3DError",
     "FillResult",
     "GlobalPCAFiller",
+    "KalmanSmootherFiller",
     "LinearInterpolationFiller",
     "LiuMcMillanFiller",
     "MarkerSet",
