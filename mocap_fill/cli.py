@@ -21,7 +21,7 @@ from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
-from mocap_core.take import Take, gap_runs, model_mismatch
+from mocap_core.take import gap_runs, model_mismatch
 from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
 
 
@@ -64,12 +64,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_markers(take: Take, path: Path) -> None:
-    reason = model_mismatch(take, marker_labels_isolated(path))
-    if reason:
-        raise C3DError(f"{path}: {reason}")
-
-
 def cmd_fill(args: argparse.Namespace) -> int:
     pairs = inputs_with_outputs(args.inputs)
     settings = fill_settings(args.method, args.set, args.max_std_mm)
@@ -93,11 +87,13 @@ def cmd_fill(args: argparse.Namespace) -> int:
                 claimed[target] = path
                 # untrusted files are read and written in a child: a crash costs only that file
                 take = read_take_isolated(path, marker_set or _marker_set_option(args.marker_set, path))
-                if marker_set is not None:  # a model's set: the file must be of that set
-                    _check_markers(take, path)
+                needs_labels = marker_set is not None or args.format == "trc"
+                file_labels = marker_labels_isolated(path) if needs_labels else []
+                if marker_set is not None and (reason := model_mismatch(take, file_labels)):
+                    raise C3DError(f"{path}: {reason}")  # a model's set: the file must be of that set
                 result = filler.fill(take)
                 if args.format == "trc":  # the file's own column order, whichever method filled it
-                    write_trc(result.take.in_order(marker_labels_isolated(path)), target)
+                    write_trc(result.take.in_order(file_labels), target)
                 elif args.format == "parquet":
                     write_result_parquet(take, result, target)
                 else:

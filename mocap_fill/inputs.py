@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from mocap_core.io.c3d import infer_marker_set_from_files
-from mocap_core.markerset import BUILTIN_MARKER_SETS, MarkerSet, builtin_marker_set
+from mocap_core.io.isolated import marker_labels_isolated
+from mocap_core.markerset import BUILTIN_MARKER_SETS, MarkerSet, builtin_marker_set, infer_marker_set
 
 
 def expand_inputs(items: list[str]) -> list[Path]:
@@ -37,7 +37,7 @@ def resolve_marker_set(spec: str, files: list[Path]) -> MarkerSet:
     if spec in BUILTIN_MARKER_SETS:
         return builtin_marker_set(spec)
     if spec == "infer":
-        return infer_marker_set_from_files(files)
+        return infer_marker_set([marker_labels_isolated(f) for f in files])  # untrusted files: isolated
     path = Path(spec)
     if path.is_file():
         try:

@@ -37,6 +37,8 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
             name: (version, _model(d, (Path(d) / "model.json").stat().st_mtime_ns))
             for name, (version, d) in models.items()
         }
+        if _done_by_a_current_model(path, target, loaded, method, settings):
+            return {"file": relative, "status": "skipped"}  # decided from fill.json: no C3D read
         labels = marker_labels_isolated(path)  # a crash costs only this file
         chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()])
         take = read_take_isolated(path, chosen) if chosen is not None else None
@@ -82,15 +84,30 @@ def _model(model_dir: str, _written_ns: int):
 
 
 def _already_done(source: Path, target: Path, run_key: str) -> bool:
+    data = _previous_report(source, target)
+    return data is not None and _run_key(data.get("model_version"), data.get("method"), data.get("settings")) == run_key
+
+
+def _done_by_a_current_model(source: Path, target: Path, loaded: dict, method: str, settings: dict) -> bool:
+    """Filled before by the current model of its set with the same method and settings."""
+    data = _previous_report(source, target)
+    if data is None or data.get("marker_set") not in loaded:
+        return False
+    version, model = loaded[data["marker_set"]]
+    key = _run_key(version, method, filler_settings(build_filler(method, model, settings)))
+    return _run_key(data.get("model_version"), data.get("method"), data.get("settings")) == key
+
+
+def _previous_report(source: Path, target: Path) -> dict | None:
+    """The fill.json of an earlier fill of this very source file, if any."""
     report = target.with_suffix(".fill.json")
     if not report.is_file():
-        return False
+        return None
     try:
         data = json.loads(report.read_text())
     except json.JSONDecodeError:
-        return False
-    done_key = _run_key(data.get("model_version"), data.get("method"), data.get("settings"))
-    return done_key == run_key and data.get("source_sha256") == file_sha256(source)
+        return None
+    return data if isinstance(data, dict) and data.get("source_sha256") == file_sha256(source) else None
 
 
 def _run_key(version: str | None, method: str | None, settings: dict | None) -> str:

@@ -61,7 +61,8 @@ def registered_name(marker_set: str) -> str:
     return f"{REGISTERED_PREFIX}{marker_set}"
 
 
-def _marker_set_of(model_dir: Path) -> str:
+def marker_set_of(model_dir: str | Path) -> str:
+    """The name of a model directory's marker set."""
     import json
 
     return json.loads((Path(model_dir) / "model.json").read_text())["marker_set"]["name"]
@@ -89,7 +90,7 @@ def log_model_version(model_dir: Path, run_id: str) -> tuple[str, bool]:
     from mocap_core.io.model_store import model_identity
 
     identity = model_identity(model_dir)
-    marker_set = _marker_set_of(model_dir)
+    marker_set = marker_set_of(model_dir)
     existing = registered_version_of(identity, marker_set)
     if existing is not None:
         mlflow.set_tag("duplicate_of_version", existing)

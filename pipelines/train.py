@@ -125,9 +125,7 @@ def train_flow(
         {"segmentation_s": t_segment, "forest_s": t_forest},
         results["settings"],
     )
-    import json
-
-    marker_set = json.loads((Path(model_dir) / "model.json").read_text())["marker_set"]["name"]
+    marker_set = tracking.marker_set_of(model_dir)
     champion = tracking.champion_model_dir(marker_set)
     champion_score = None
     if champion is not None:

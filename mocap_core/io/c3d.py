@@ -13,7 +13,7 @@ from mocap_core.io.c3d_points import ezc3d_like, read_block, write_long
 from mocap_core.io.c3d_precheck import MAX_HEADER_FRAMES, C3DFormatError, C3DLayout, read_layout
 from mocap_core.io.files import atomic_write, file_sha256
 from mocap_core.io.virtual_points import scalar_points, virtual_labels
-from mocap_core.markerset import MarkerSet, canonical_label, infer_marker_set, is_unlabelled
+from mocap_core.markerset import MarkerSet, canonical_label, is_unlabelled
 from mocap_core.take import Take
 
 # Points that hold model outputs rather than markers are listed in these POINT parameters.
@@ -114,9 +114,6 @@ def _marker_labels(c3d, subject: str | None = None) -> list[str]:
         skip |= scalar_points(out, np.where(np.isfinite(xyz), xyz, np.nan))
     return [label for label in out if label not in skip]
 
-
-def infer_marker_set_from_files(paths: list[str | Path], name: str = "inferred") -> MarkerSet:
-    return infer_marker_set([marker_labels(p) for p in paths], name=name)
 
 
 def _units_scale(c3d, path: Path) -> float:
