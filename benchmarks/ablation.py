@@ -36,7 +36,13 @@ from mocap_core.io.model_store import load_model, save_model
 from mocap_core.markerset import PIG59
 
 _BASE = dict(
-    use_take_statistics=False, border_correction=False, short_gap_s=0.0, rigid_bridging=False, prior_estimator=False
+    use_take_statistics=False,
+    border_correction=False,
+    short_gap_s=0.0,
+    rigid_bridging=False,
+    prior_estimator=False,
+    barycentric_estimator=False,
+    take_pca_estimator=False,
 )
 VARIANTS = {
     # each part alone on top of the trained prior's Gaussian
@@ -46,12 +52,16 @@ VARIANTS = {
     "short-gap spline alone": _BASE | dict(short_gap_s=0.1),
     "rigid bridging alone": _BASE | dict(rigid_bridging=True, self_validation=False),
     "rigid + self-validation alone": _BASE | dict(rigid_bridging=True),
+    "affine + self-validation alone": _BASE | dict(barycentric_estimator=True),
+    "take PCA + self-validation alone": _BASE | dict(take_pca_estimator=True),
     # the full filler without one part
-    "previous default (no rigid)": dict(rigid_bridging=False),
+    "session 2 default: no affine or take PCA": dict(barycentric_estimator=False, take_pca_estimator=False),
+    "no affine estimator": dict(barycentric_estimator=False),
+    "no take PCA estimator": dict(take_pca_estimator=False),
+    "no rigid bridging": dict(rigid_bridging=False),
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
     "no prior model's estimate": dict(prior_estimator=False),
-    "take EM 3 iterations from the validation model": dict(warm_em_iterations=3),
     "adaptive": {},
 }
 

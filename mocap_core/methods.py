@@ -25,5 +25,3 @@ def build_methods(
     marker_set = MarkerSet.from_dict(read_metadata(model_dir)["marker_set"]) if model_dir else None
     settings = settings or {}
     return {name: build_filler(name, model, settings.get(name)) for name in names}, marker_set
-
-

@@ -11,6 +11,11 @@ from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.ensemble import validation_mask
 from mocap_core.kernels.rigid import nearest_rotation, rigid_bridge
 
+# the take's Gaussian with its model std, no other estimator and no self-validation
+_GAUSSIAN_ONLY = dict(
+    rigid_bridging=False, barycentric_estimator=False, take_pca_estimator=False, prior_estimator=False
+)
+
 
 def _gapped(take, n_missing, seed=0):
     removed = window_gaps(take.n_frames, take.n_markers, n_missing, round(take.frame_rate), seed) & take.observed
@@ -41,7 +46,7 @@ def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
             held_out.positions, AdaptiveFiller(prior_model=liu_model, **params).fill(gapped).take.positions, removed
         )
 
-    gaussian = dict(rigid_bridging=False)
+    gaussian = _GAUSSIAN_ONLY
     prior_only = rmse(use_take_statistics=False, border_correction=False, **gaussian)
     with_take = rmse(border_correction=False, **gaussian)
     with_border = rmse(**gaussian)
@@ -61,7 +66,7 @@ def test_rigid_bridging_restores_a_head_marker_within_a_few_mm(liu_model, held_o
         return rmse_per_marker(held_out.positions, estimate, removed)
 
     rigid = rmse(rigid_bridge(gapped.positions)[0])
-    gaussian = rmse(AdaptiveFiller(prior_model=liu_model, rigid_bridging=False).fill(gapped).take.positions)
+    gaussian = rmse(AdaptiveFiller(prior_model=liu_model, **_GAUSSIAN_ONLY).fill(gapped).take.positions)
     ours = rmse(AdaptiveFiller(prior_model=liu_model).fill(gapped).take.positions)
     assert rigid < 5.0 and rigid < 0.5 * gaussian, (rigid, gaussian)
     assert ours < 0.5 * gaussian, (ours, gaussian)
@@ -188,10 +193,25 @@ def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, h
         ratio = np.abs(result.take.positions - held_out.positions)[use] / result.std_mm[use][:, None]
         return float((ratio <= 1).mean()), float((ratio <= 2).mean())
 
-    ours, model_std = coverage(), coverage(rigid_bridging=False)
+    ours, model_std = coverage(), coverage(**_GAUSSIAN_ONLY)
 
     def miss(c):
         return abs(c[0] - 0.68) + abs(c[1] - 0.95)
 
     assert 0.58 < ours[0] < 0.78 and ours[1] > 0.85, ours
     assert miss(ours) < 0.5 * miss(model_std), (ours, model_std)
+
+
+def test_a_take_whose_only_gaps_are_whole_markers_still_combines_the_estimators(liu_model, held_out):
+    """No validation gaps can be copied from a marker missing for the whole take; hiding its
+    nearest seen marker measures the estimators instead (before, the Gaussian alone was used)."""
+    removed = np.zeros(held_out.observed.shape, dtype=bool)
+    removed[:, CMU41.index("RTHI")] = True
+    gapped = held_out.with_missing(removed)
+
+    def rmse(**params):
+        result = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
+        return rmse_per_marker(held_out.positions, result.take.positions, removed)
+
+    ours, gaussian = rmse(), rmse(**_GAUSSIAN_ONLY)
+    assert ours < 0.9 * gaussian, (ours, gaussian)

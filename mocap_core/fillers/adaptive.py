@@ -1,7 +1,8 @@
-"""The subject-adaptive filler: three estimators of every missing sample (the take's own pose
-Gaussian, rigid bridging from the take's near-rigid marker neighbourhoods, the trained
-model's estimate) combined by their errors measured on the take itself; spline for very
-short gaps; a standard deviation for every filled sample.
+"""The subject-adaptive filler: five estimators of every missing sample (the take's own pose
+Gaussian, affine combinations of near markers, rigid bridging from the take's near-rigid
+marker neighbourhoods, the trained model's estimate, the take-only PCA of Gløersen &
+Federolf) combined by their errors measured on the take itself; spline for very short gaps;
+a standard deviation for every filled sample.
 
 1. Gaussian estimator. Poses go to the body frame (as for Liu & McMillan). A full-covariance
    Gaussian of the take's poses is fitted by EM with its missing samples handled exactly (no
@@ -20,8 +21,14 @@ short gaps; a standard deviation for every filled sample.
    weighted least-squares rigid motion from each gap border, blended in time: what Vicon's
    and Qualisys' rigid-body fill do, with the clusters learnt from the take.
 3. The trained model's own estimate (``prior_estimator``: the prior model's global PCA of the
-   training poses), a third member that generalises across subjects where the take says little.
-4. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's own gap pattern,
+   training poses), a member that generalises across subjects where the take says little.
+4. Affine combinations (``barycentric_estimator``, ``kernels.barycentric``): each missing
+   marker as the fixed-weight affine combination of its ``barycentric_donors`` nearest seen
+   markers that best fits the take's Gaussian; exact for markers on one rigid body, and free
+   of the body frame (whose own markers, the shoulders, the Gaussian estimates worst).
+5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller`` with its defaults, R2 where
+   the take has complete frames, the per-marker weighted PCA where it has none).
+6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's own gap pattern,
    shifted in time, hides observed samples; the estimators fill that validation take; their
    errors, binned by distance from the gap borders, per marker and against each estimator's
    per-sample guide (the Gaussian's model variance, the donors' rigidity residual), give an
@@ -29,12 +36,14 @@ short gaps; a standard deviation for every filled sample.
    error covariance, and the reported std is the combination's, calibrated on the validation
    errors. The take's EM starts from the validation take's model (``warm_em_iterations``).
    Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
-   Markers never observed in the take have no validation samples and no rigid estimate: they
-   combine the other two by the statistics of the validation's farthest-from-border bin.
-5. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
+   Markers never observed in the take have no validation samples and no rigid estimate: their
+   error model is measured apart, by hiding for the whole take the seen marker nearest to
+   each of them (in the trained mean pose).
+7. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
 
 Switches for the ablation: ``use_take_statistics``, ``border_correction``, ``rigid_bridging``,
-``self_validation``, ``error_guides``, ``prior_estimator``; benchmarks/ablation.py measures each.
+``self_validation``, ``error_guides``, ``prior_estimator``, ``barycentric_estimator``,
+``take_pca_estimator``; benchmarks/ablation.py measures each.
 """
 
 from __future__ import annotations
@@ -46,6 +55,8 @@ from threadpoolctl import threadpool_limits
 
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import SplineInterpolationFiller
+from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
 from mocap_core.kernels.ensemble import distance_bins, fit_error_model, gap_ids, validation_mask
 from mocap_core.kernels.gaussian import conditional
@@ -122,6 +133,9 @@ class AdaptiveFiller(BodyPoseFiller):
         warm_em_iterations: int = 10,
         error_guides: bool = True,
         prior_estimator: bool = True,
+        take_pca_estimator: bool = True,
+        barycentric_estimator: bool = True,
+        barycentric_donors: int = 6,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
@@ -142,6 +156,9 @@ class AdaptiveFiller(BodyPoseFiller):
         self.warm_em_iterations = warm_em_iterations
         self.error_guides = error_guides
         self.prior_estimator = prior_estimator
+        self.take_pca_estimator = take_pca_estimator
+        self.barycentric_estimator = barycentric_estimator
+        self.barycentric_donors = barycentric_donors
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
 
@@ -185,32 +202,51 @@ class AdaptiveFiller(BodyPoseFiller):
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
     def _estimators(self, take: Take, spread, start=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
-        """(K, frames, markers, 3) estimates of every missing sample by each estimator (NaN
-        where it has none; the Gaussian first), (K, frames, markers) each one's per-sample
-        guide to its error variance, the Gaussian's model std (frames, markers) and its fitted
-        pose model (EM from ``start`` if given, see ``_estimate``)."""
+        """(K, frames, markers, 3) estimates of every missing sample by each estimator in
+        ``self._members()`` order (NaN where one has none), (K, frames, markers) each one's
+        per-sample guide to its error variance (NaN = none), the Gaussian's model std
+        (frames, markers) and its fitted pose model (EM from ``start`` if given, see ``_estimate``)."""
         world, std, model = self._gaussian_world(take, start)
         out, guide = [world], [std**2]
-        if self.rigid_bridging:
-            step = max(1, round(self.rigid_step_s * take.frame_rate))
-            rigid, quality = rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step)
-            out.append(rigid)
-            guide.append(quality)
-            if self.prior_estimator and hasattr(self.prior_model, "as_global_pca"):
-                # the trained model's own estimate: what a marker never seen in the take has to go on
-                prior_fill = self.prior_model.as_global_pca().fill(take).take.positions
-                out.append(np.where(take.observed[..., None], np.nan, prior_fill))
-                guide.append(np.full(take.observed.shape, np.nan))
+        no_guide = np.full(take.observed.shape, np.nan)
+        for member in self._members()[1:]:
+            if member == "affine":
+                estimate, member_guide = np.full(take.positions.shape, np.nan), no_guide
+                if model is not None:
+                    estimate, member_guide = barycentric_fill(take.positions, model, self.barycentric_donors)
+            elif member == "rigid":
+                step = max(1, round(self.rigid_step_s * take.frame_rate))
+                estimate, member_guide = rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step)
+            else:  # the trained model's or the take-only PCA's estimate, without a guide
+                other = self.prior_model.as_global_pca() if member == "prior" else TrialPCAFiller()
+                estimate, member_guide = other.fill(take).take.positions, no_guide
+            out.append(np.where(take.observed[..., None], np.nan, estimate))
+            guide.append(member_guide)
         guide = np.stack(guide) if self.error_guides else np.full((len(out), *take.observed.shape), np.nan)
         return np.stack(out), guide, std, model
 
+    def _members(self) -> list[str]:
+        """The estimators switched on, the Gaussian first."""
+        members = ["gaussian"]
+        if self.barycentric_estimator:
+            members.append("affine")
+        if self.rigid_bridging:
+            members.append("rigid")
+        if self.prior_estimator and hasattr(self.prior_model, "as_global_pca"):
+            members.append("prior")
+        if self.take_pca_estimator:
+            members.append("take-pca")
+        return members
+
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
         spread = distance_spread(take.positions) if self.rigid_bridging else None
-        if not (self.rigid_bridging and self.self_validation):
+        members = self._members()
+        if not (self.self_validation and len(members) > 1):
             estimates, _, std, _ = self._estimators(take, spread)
             world = estimates[0]
-            if len(estimates) > 1:  # rigid bridging, where it has an estimate, overrides the Gaussian
-                world = np.where(np.isnan(estimates[1]), world, estimates[1])
+            if "rigid" in members:  # rigid bridging, where it has an estimate, overrides the Gaussian
+                rigid = estimates[members.index("rigid")]
+                world = np.where(np.isnan(rigid), world, rigid)
             return world, std
         # Self-validation: hide more samples in gaps like the take's own, measure every
         # estimator there, combine by the measured errors. The validation take's pose model never
@@ -226,16 +262,38 @@ class AdaptiveFiller(BodyPoseFiller):
         errors_model = fit_error_model(
             errors, bins[t, i], i, runs, checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps
         )
-        if errors_model is None:
-            return estimates[0], std
-        world = estimates[0].copy()
-        t, i = np.nonzero(~take.observed)
+        unseen = ~take.observed.any(axis=0)
+        unseen_model = self._unseen_error_model(take, spread, unseen) if unseen.any() else None
+        world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
-        combined, variance = errors_model.combine(estimates[:, t, i], bins[t, i], i, guide[:, t, i])
-        world[t, i] = combined
-        std = std.copy()
-        std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
+        for model_, part in ((errors_model, ~unseen), (unseen_model or errors_model, unseen)):
+            if model_ is None:
+                continue
+            t, i = np.nonzero(~take.observed & part[None, :])
+            combined, variance = model_.combine(estimates[:, t, i], bins[t, i], i, guide[:, t, i])
+            world[t, i] = combined
+            std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
+
+    def _unseen_error_model(self, take: Take, spread, unseen: np.ndarray):
+        """Error model for markers the take never shows: measured by hiding, for the whole
+        take, the seen marker nearest (in the trained mean pose) to each unseen one."""
+        mean = self.body_space_.pose_prior.mean.reshape(take.n_markers, 3)
+        distance = np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
+        seen = np.flatnonzero(~unseen & (take.observed.sum(axis=0) > 0))
+        if len(seen) <= self.min_observed_markers:
+            return None
+        proxies = np.unique(seen[np.argmin(distance[np.ix_(np.flatnonzero(unseen), seen)], axis=1)])
+        hidden = np.zeros_like(take.observed)
+        hidden[:, proxies] = take.observed[:, proxies]
+        check = take.with_missing(hidden)
+        checked, checked_guide, _, _ = self._estimators(check, spread)
+        t, i = np.nonzero(hidden)
+        errors = checked[:, t, i] - take.positions[t, i]
+        bins = distance_bins(check.observed, take.frame_rate)[t, i]
+        return fit_error_model(
+            errors, bins, i, gap_ids(hidden)[t, i], checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps
+        )
 
     def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""

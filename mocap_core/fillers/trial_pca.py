@@ -48,6 +48,7 @@ from threadpoolctl import threadpool_limits
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
 
+KIND_GRAM_BYTES = 64 * 2**20
 MIN_TRAINING_FRAMES = 10  # fewer frames with the relevant markers seen: the extension fills the marker
 
 
@@ -223,8 +224,11 @@ class TrialPCAFiller(BaseEstimator):
         weight = np.exp(-(dist**2) / (2 * self.fallback_scale_mm**2))
         kinds, kind = np.unique(seen, axis=0, return_inverse=True)  # which markers each frame sees
         kind = kind.ravel()
-        # few distinct patterns (one per window under the paper's protocol): per-pattern sums
-        grouped = [np.flatnonzero(kind == j) for j in range(len(kinds))] if len(kinds) <= min(64, n // 16) else None
+        # few distinct patterns (one per window under the paper's protocol): per-pattern sums,
+        # while their scatter matrices fit in KIND_GRAM_BYTES
+        d = 3 * seen.shape[1]
+        few = len(kinds) <= min(KIND_GRAM_BYTES // (8 * d * d), n // 16)
+        grouped = [np.flatnonzero(kind == j) for j in range(len(kinds))] if few else None
         seen3 = np.repeat(seen, 3, axis=1).astype(float)
         for _ in range(self.n_iterations):
             centroid = est.mean(axis=1)

@@ -115,7 +115,6 @@ def _marker_labels(c3d, subject: str | None = None) -> list[str]:
     return [label for label in out if label not in skip]
 
 
-
 def _units_scale(c3d, path: Path) -> float:
     units = _param(c3d, "POINT", "UNITS", ["mm"]) or ["mm"]
     unit = str(units[0]).strip().lower() or "mm"

@@ -1,0 +1,73 @@
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from mocap_core import CMU41
+from mocap_core.evaluation.protocol import rmse_per_marker
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.kernels.barycentric import affine_weights, barycentric_fill, second_moments
+from mocap_core.kernels.precision import fit_gaussian_map
+
+
+def _head_gap(take):
+    removed = np.zeros(take.observed.shape, dtype=bool)
+    removed[200:320, CMU41.index("LFHD")] = True
+    return take.with_missing(removed & take.observed), removed & take.observed
+
+
+def _take_model(filler, take):
+    body, _, enough = filler._body_poses(take)
+    return fit_gaussian_map(body[enough], filler.body_space_.pose_prior, 1000.0)
+
+
+def test_weights_sum_to_one_and_fit_a_rigid_head_better_than_the_gaussian(liu_model_small, sample_takes):
+    take = sample_takes["85_02.c3d"]
+    gapped, removed = _head_gap(take)
+    filler = AdaptiveFiller(prior_model=liu_model_small).fit()
+    model = _take_model(filler, gapped)
+    moments = second_moments(model, take.n_markers)
+    donors = np.array([CMU41.index(m) for m in ("RFHD", "LBHD", "RBHD", "C7")])
+    weights, variance = affine_weights(moments, CMU41.index("LFHD"), donors, ridge=1e-3)
+    assert abs(weights.sum() - 1.0) < 1e-9 and variance >= 0.0
+    estimate, _ = barycentric_fill(gapped.positions, model)
+    assert not np.isnan(estimate[removed]).any()
+    gaussian = AdaptiveFiller(
+        prior_model=liu_model_small,
+        rigid_bridging=False,
+        barycentric_estimator=False,
+        take_pca_estimator=False,
+        prior_estimator=False,
+        border_correction=False,
+    ).fill(gapped)
+    affine_rmse = rmse_per_marker(take.positions, estimate, removed)
+    gaussian_rmse = rmse_per_marker(take.positions, gaussian.take.positions, removed)
+    assert affine_rmse < 20.0 and affine_rmse < 0.7 * gaussian_rmse, (affine_rmse, gaussian_rmse)
+
+
+def test_estimates_move_with_the_body_and_need_no_body_frame(liu_model_small, sample_takes):
+    """Rotating and shifting every frame of a real take by its own rigid motion rotates and
+    shifts the estimates the same way: the weights are free of the frame of reference."""
+    take = next(iter(sample_takes.values()))
+    gapped, removed = _head_gap(take)
+    model = _take_model(AdaptiveFiller(prior_model=liu_model_small).fit(), gapped)
+    rotations = Rotation.random(take.n_frames, random_state=0).as_matrix()
+    shifts = np.random.default_rng(0).normal(scale=1000.0, size=(take.n_frames, 1, 3))
+    moved = np.einsum("fij,fmj->fmi", rotations, gapped.positions) + shifts
+    before, _ = barycentric_fill(gapped.positions, model)
+    after, _ = barycentric_fill(moved, model)
+    expected = np.einsum("fij,fmj->fmi", rotations, before) + shifts
+    np.testing.assert_allclose(after[removed], expected[removed], atol=1e-6)
+
+
+def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_model, held_out):
+    removed = np.zeros(held_out.observed.shape, dtype=bool)
+    removed[100:340, CMU41.index("LSHO")] = True
+    removed[400:640, CMU41.index("RSHO")] = True
+    removed &= held_out.observed
+    gapped = held_out.with_missing(removed)
+
+    def rmse(**params):
+        estimate = AdaptiveFiller(prior_model=liu_model, take_pca_estimator=False, **params).fill(gapped)
+        return rmse_per_marker(held_out.positions, estimate.take.positions, removed)
+
+    with_affine, without = rmse(), rmse(barycentric_estimator=False)
+    assert with_affine < 0.95 * without, (with_affine, without)
