@@ -134,6 +134,7 @@ class AdaptiveFiller(BodyPoseFiller):
         error_guides: bool = True,
         prior_estimator: bool = True,
         take_pca_estimator: bool = True,
+        take_pca_iterations: int = 3,
         barycentric_estimator: bool = True,
         barycentric_donors: int = 6,
         max_std_mm: float | None = None,
@@ -157,6 +158,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.error_guides = error_guides
         self.prior_estimator = prior_estimator
         self.take_pca_estimator = take_pca_estimator
+        self.take_pca_iterations = take_pca_iterations
         self.barycentric_estimator = barycentric_estimator
         self.barycentric_donors = barycentric_donors
         self.max_std_mm = max_std_mm
@@ -213,13 +215,17 @@ class AdaptiveFiller(BodyPoseFiller):
             if member == "affine":
                 estimate, member_guide = np.full(take.positions.shape, np.nan), no_guide
                 if model is not None:
-                    estimate, member_guide = barycentric_fill(take.positions, model, self.barycentric_donors)
+                    estimate, member_guide = barycentric_fill(
+                        take.positions, model, self.barycentric_donors, spread=spread
+                    )
             elif member == "rigid":
                 step = max(1, round(self.rigid_step_s * take.frame_rate))
                 estimate, member_guide = rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step)
-            else:  # the trained model's or the take-only PCA's estimate, without a guide
-                other = self.prior_model.as_global_pca() if member == "prior" else TrialPCAFiller()
-                estimate, member_guide = other.fill(take).take.positions, no_guide
+            elif member == "prior":  # the trained model's estimate, without a guide
+                estimate, member_guide = self.prior_model.as_global_pca().fill(take).take.positions, no_guide
+            else:  # the take-only PCA, its iterations started from the Gaussian's estimate
+                pca = TrialPCAFiller(n_iterations=self.take_pca_iterations)
+                estimate, member_guide = pca.fill(take, start=world).take.positions, no_guide
             out.append(np.where(take.observed[..., None], np.nan, estimate))
             guide.append(member_guide)
         guide = np.stack(guide) if self.error_guides else np.full((len(out), *take.observed.shape), np.nan)
@@ -239,7 +245,7 @@ class AdaptiveFiller(BodyPoseFiller):
         return members
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
-        spread = distance_spread(take.positions) if self.rigid_bridging else None
+        spread = distance_spread(take.positions) if self.rigid_bridging or self.barycentric_estimator else None
         members = self._members()
         if not (self.self_validation and len(members) > 1):
             estimates, _, std, _ = self._estimators(take, spread)

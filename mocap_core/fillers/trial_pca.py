@@ -145,7 +145,9 @@ class TrialPCAFiller(BaseEstimator):
         """Nothing to learn from other takes."""
         return self
 
-    def fill(self, take: Take) -> FillResult:
+    def fill(self, take: Take, start: np.ndarray | None = None) -> FillResult:
+        """Fill ``take``; ``start`` (frames, markers, 3), an estimate of the missing samples
+        (NaN where none), replaces linear interpolation as the extension's first guess."""
         if self.strategy not in ("R1", "R2"):
             raise ValueError(f"strategy must be 'R1' or 'R2', got {self.strategy!r}")
         estimate = np.full_like(take.positions, np.nan)
@@ -155,10 +157,11 @@ class TrialPCAFiller(BaseEstimator):
             p = take.positions[np.ix_(rows, markers)]
             # small matrices: a multi-threaded BLAS only adds overhead (10x slower on a busy machine)
             with threadpool_limits(limits=1, user_api="blas"):
-                estimate[np.ix_(rows, markers)] = self._fill_positions(p, rows)
+                first = None if start is None else start[np.ix_(rows, markers)]
+                estimate[np.ix_(rows, markers)] = self._fill_positions(p, rows, first)
         return merge_estimate(take, estimate, self.method)
 
-    def _fill_positions(self, p: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    def _fill_positions(self, p: np.ndarray, frames: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
         """(frames, markers, 3) with NaN gaps, every marker seen somewhere -> filled copy."""
         seen = ~np.isnan(p[:, :, 0])
         gapped = np.flatnonzero(~seen.all(axis=0))
@@ -172,7 +175,7 @@ class TrialPCAFiller(BaseEstimator):
             x = (p - centre[:, None]).reshape(len(p), -1)
             todo = self._paper(x, seen, gapped, dist, out, centre)
         if todo:
-            self._take_pca(p, seen, frames, np.array(todo), dist, out)
+            self._take_pca(p, seen, frames, np.array(todo), dist, out, start)
         return out
 
     def _paper(self, x, seen, gapped, dist, out, centre) -> list[int]:
@@ -217,10 +220,12 @@ class TrialPCAFiller(BaseEstimator):
             out[rec, i] = filled + centre[rec]
         return left
 
-    def _take_pca(self, p, seen, frames, todo, dist, out) -> None:
+    def _take_pca(self, p, seen, frames, todo, dist, out, start=None) -> None:
         """The extension: per-marker weighted PCA of the take, iterated from linear interpolation."""
         n = len(seen)
         est = _linear_fill(out, ~np.isnan(out[:, :, 0]), frames.astype(float))
+        if start is not None:  # a better first guess where one is given
+            est = np.where(np.isnan(out) & ~np.isnan(start), start, est)
         weight = np.exp(-(dist**2) / (2 * self.fallback_scale_mm**2))
         kinds, kind = np.unique(seen, axis=0, return_inverse=True)  # which markers each frame sees
         kind = kind.ravel()

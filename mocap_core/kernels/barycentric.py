@@ -50,15 +50,21 @@ def barycentric_fill(
     model: GaussianModel,
     n_donors: int = 6,
     ridge: float = 1e-3,
+    spread: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(frames, markers, 3) estimates of every missing sample (NaN where observed or with too
-    few seen donors) and (frames, markers) the model's per-axis error variance of each."""
+    few seen donors) and (frames, markers) the model's per-axis error variance of each.
+
+    Donors: the markers nearest under the model, or, given ``spread`` (m, m) (the take's
+    distance spread, NaN where unknown), the most rigid partners first and the nearest after."""
     n, m, _ = positions.shape
     observed = ~np.isnan(positions[..., 0])
     moments = second_moments(model, m)
-    ranking = np.argsort(
-        mean_square_distance(moments), axis=1
-    )  # each marker's candidates, nearest first (itself first)
+    cost = np.sqrt(np.maximum(mean_square_distance(moments), 0.0))
+    if spread is not None:
+        cost = np.where(np.isfinite(spread), spread - 1e9, cost)
+    np.fill_diagonal(cost, -np.inf)
+    ranking = np.argsort(cost, axis=1)  # each marker's candidates, best first (itself first)
     out = np.full_like(positions, np.nan)
     variance = np.full((n, m), np.nan)
     cache: dict[tuple[int, tuple[int, ...]], tuple[np.ndarray, float]] = {}
