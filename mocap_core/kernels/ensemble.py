@@ -24,7 +24,9 @@ combine the estimators by their measured error covariance (after Tits et al. 201
    a sample gets no weight there.
 5. Calibration: the combined variance is scaled per bin by the mean squared normalised error
    of the combination on the validation samples, so the reported standard deviation is the
-   one measured on this take.
+   one measured on this take; cross-fitted (the model of every other validation gap judges
+   the rest) where there are four gaps or more, since an error model fitted to the very
+   errors it is judged on understates them.
 """
 
 from __future__ import annotations
@@ -138,6 +140,7 @@ def fit_error_model(
     guide: np.ndarray,
     n_markers: int,
     prior_gaps: float,
+    cross_fit: bool = True,
 ) -> ErrorModel | None:
     """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
     had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
@@ -197,10 +200,43 @@ def fit_error_model(
             c = zz @ zz.T
             d = np.sqrt(np.diag(c))
             model.correlation[b] = 0.99 * c / np.outer(d, d) + 0.01 * np.eye(k)  # a little shrinkage: always PD
+    if cross_fit and n_runs >= 4:
+        model.calibration = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+    else:
+        model.calibration = _calibration(model, errors, bins, markers, guide)
+    return model
+
+
+def _calibration(model: ErrorModel, errors, bins, markers, guide) -> np.ndarray:
+    """(bins,) mean squared normalised error of the combination on the given samples."""
+    n_bins = len(_BIN_EDGES_S) + 1
     combined, variance = model.combine(errors, bins, markers, guide)  # errors combine linearly
     ok = ~np.isnan(variance)
     counts = np.bincount(bins[ok], minlength=n_bins)
     sums = np.bincount(bins[ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
-    if counts.sum():
-        model.calibration = np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
-    return model
+    if not counts.sum():
+        return np.ones(n_bins)
+    return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
+
+
+def _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps) -> np.ndarray:
+    """Calibration measured out of sample: the error model of every other validation gap
+    normalises the errors of the rest, and the other way round (fitted in sample, the weights
+    and marker factors explain their own errors and the std comes out too small)."""
+    n_bins = len(_BIN_EDGES_S) + 1
+    sums, counts = np.zeros(n_bins), np.zeros(n_bins)
+    for parity in (0, 1):
+        fit, test = runs % 2 != parity, runs % 2 == parity
+        half = fit_error_model(
+            errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps, cross_fit=False
+        )
+        if half is None or not test.any():
+            continue
+        half.calibration = np.ones(n_bins)
+        combined, variance = half.combine(errors[:, test], bins[test], markers[test], guide[:, test])
+        ok = ~np.isnan(variance)
+        counts += np.bincount(bins[test][ok], minlength=n_bins)
+        sums += np.bincount(bins[test][ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
+    if not counts.sum():
+        return np.ones(n_bins)
+    return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
