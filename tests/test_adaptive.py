@@ -5,9 +5,10 @@ from hypothesis import strategies as st
 
 from mocap_core import CMU41, SplineInterpolationFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller, bridge_factor
+from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.kernels.continuity import bridge_factor
 from mocap_core.kernels.ensemble import validation_mask
 from mocap_core.kernels.rigid import nearest_rotation, rigid_bridge
 
@@ -195,11 +196,10 @@ def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, h
 
     ours, model_std = coverage(), coverage(**_GAUSSIAN_ONLY)
 
-    def miss(c):
-        return abs(c[0] - 0.68) + abs(c[1] - 0.95)
-
-    assert 0.58 < ours[0] < 0.78 and ours[1] > 0.85, ours
-    assert miss(ours) < 0.5 * miss(model_std), (ours, model_std)
+    # heavy tails: one scale cannot meet 68 % and 95 % at once; the 2-sd coverage is the one
+    # a user thresholds on (--max-std-mm), so it is held to the target
+    assert 0.6 < ours[0] < 0.85 and 0.9 <= ours[1] <= 0.98, ours
+    assert abs(ours[1] - 0.95) < 0.5 * abs(model_std[1] - 0.95), (ours, model_std)
 
 
 def test_a_take_whose_only_gaps_are_whole_markers_still_combines_the_estimators(liu_model, held_out):

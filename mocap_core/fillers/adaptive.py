@@ -1,49 +1,37 @@
-"""The subject-adaptive filler: five estimators of every missing sample (the take's own pose
-Gaussian, affine combinations of near markers, rigid bridging from the take's near-rigid
-marker neighbourhoods, the trained model's estimate, the take-only PCA of Gløersen &
-Federolf) combined by their errors measured on the take itself; spline for very short gaps;
-a standard deviation for every filled sample.
+"""The subject-adaptive filler: five estimators of every missing sample, combined by their
+errors measured on the take itself; spline for very short gaps; a standard deviation for
+every filled sample.
 
-1. Gaussian estimator. Poses go to the body frame (as for Liu & McMillan). A full-covariance
-   Gaussian of the take's poses is fitted by EM with its missing samples handled exactly (no
-   frame need be complete; ``kernels.precision``); the trained model's mean and covariance
-   are a conjugate prior worth ``prior_frames`` frames, so a short or sparsely observed take
-   leans on training while a long take speaks for itself. Each missing sample gets its
-   conditional mean given the observed markers of its frame. Continuity: at the observed
-   frames bordering each gap the same estimate is made as if the marker were missing there;
-   the residuals on both sides are interpolated across the gap and added (not in frames
-   with more than ``border_max_missing_share`` of the markers missing, where LOSO found them
-   misleading). Its model std: the conditional one, scaled by how much the model understates
-   its errors at the border samples, shrunk near the borders as for a random-walk residual
-   pinned there (``residual_time_s``), times ``std_inflation``.
-2. Rigid bridging (``kernels.rigid``): each marker's ``n_donors`` markers whose distance to it
-   varies least over the take (head band, pelvis, shoe, ...) carry it across the gap by the
-   weighted least-squares rigid motion from each gap border, blended in time: what Vicon's
-   and Qualisys' rigid-body fill do, with the clusters learnt from the take.
-3. The trained model's own estimate (``prior_estimator``: the prior model's global PCA of the
-   training poses), a member that generalises across subjects where the take says little.
-4. Affine combinations (``barycentric_estimator``, ``kernels.barycentric``): each missing
-   marker as the fixed-weight affine combination of its ``barycentric_donors`` nearest seen
-   markers that best fits the take's Gaussian; exact for markers on one rigid body, and free
-   of the body frame (whose own markers, the shoulders, the Gaussian estimates worst).
-5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller`` with its defaults, R2 where
-   the take has complete frames, the per-marker weighted PCA where it has none).
-6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's own gap pattern,
-   shifted in time, hides observed samples; the estimators fill that validation take; their
-   errors, binned by distance from the gap borders, per marker and against each estimator's
-   per-sample guide (the Gaussian's model variance, the donors' rigidity residual), give an
-   error model; the estimates are combined with the minimum-variance weights of the measured
-   error covariance, and the reported std is the combination's, calibrated on the validation
-   errors. The take's EM starts from the validation take's model (``warm_em_iterations``).
-   Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
-   Markers never observed in the take have no validation samples and no rigid estimate: their
-   error model is measured apart, by hiding for the whole take the seen marker nearest to
-   each of them (in the trained mean pose).
-7. Gaps of at most ``short_gap_s`` are filled by cubic spline, which wins on very short gaps.
+1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of
+   the take's poses fitted by EM with the missing samples handled exactly
+   (``kernels.precision``), the trained model's mean and covariance a conjugate prior worth
+   ``prior_frames`` frames; each missing sample gets its conditional mean. Continuity
+   (``kernels.continuity``): the same estimate made at the observed gap borders as if
+   missing there; its residuals interpolated across the gap and added (not where more than
+   ``border_max_missing_share`` of the markers are missing). Model std: the conditional one,
+   scaled by the border residuals, shrunk near the borders (``residual_time_s``), times
+   ``std_inflation``.
+2. Affine (``barycentric_estimator``, ``kernels.barycentric``): the fixed-weight affine
+   combination of the ``barycentric_donors`` most rigid seen partners that fits the take's
+   Gaussian; exact on a rigid body and free of the body frame.
+3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid
+   partners carry the marker across the gap by a weighted least-squares rigid motion from
+   each border, as Vicon's and Qualisys' rigid-body fill do.
+4. The trained model's global PCA (``prior_estimator``), for what the take cannot say.
+5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from
+   the Gaussian's estimate for ``take_pca_iterations``).
+6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern,
+   shifted in time, hides observed samples; the estimators' errors there, binned by distance
+   from the gap borders, per marker and against each one's per-sample guide, give the
+   minimum-variance combination weights and the calibrated std. The take's EM starts from
+   the validation take's model (``warm_em_iterations``). Markers the take never shows get
+   an error model of their own, by hiding for the whole take the seen marker nearest to
+   each (in the trained mean pose). Without self-validation, rigid bridging overrides the
+   Gaussian where it has an estimate.
+7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
 
-Switches for the ablation: ``use_take_statistics``, ``border_correction``, ``rigid_bridging``,
-``self_validation``, ``error_guides``, ``prior_estimator``, ``barycentric_estimator``,
-``take_pca_estimator``; benchmarks/ablation.py measures each.
+The switches above and ``use_take_statistics``, ``border_correction``, ``self_validation``,
+``error_guides`` are measured one by one by benchmarks/ablation.py.
 """
 
 from __future__ import annotations
@@ -58,57 +46,14 @@ from mocap_core.fillers.interpolation import SplineInterpolationFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
+from mocap_core.kernels.continuity import border_samples, bridge_factor, interpolate_residuals, short_gap_mask
 from mocap_core.kernels.ensemble import distance_bins, fit_error_model, gap_ids, validation_mask
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.precision import fit_gaussian_map
 from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
-from mocap_core.take import Take, gap_runs
-
-
-def border_samples(observed: np.ndarray) -> np.ndarray:
-    """(frames, markers) True at observed samples right before or after a gap."""
-    missing = ~observed
-    before = np.zeros_like(observed)
-    after = np.zeros_like(observed)
-    before[:-1] = observed[:-1] & missing[1:]
-    after[1:] = observed[1:] & missing[:-1]
-    return before | after
-
-
-def border_distances(observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(frames, markers) frames since the last and until the next observed sample of each
-    marker (inf where there is none)."""
-    n = observed.shape[0]
-    frames = np.arange(n, dtype=np.float64)[:, None]
-    last = np.where(observed, frames, -np.inf)
-    last = np.maximum.accumulate(last, axis=0)
-    following = np.where(observed, frames, np.inf)
-    following = np.minimum.accumulate(following[::-1], axis=0)[::-1]
-    return frames - last, following - frames
-
-
-def bridge_factor(observed: np.ndarray, time_constant_frames: float) -> np.ndarray:
-    """Share of the model's variance left after border continuity: a residual that drifts
-    like a random walk with ``time_constant_frames``, pinned at the observed borders."""
-    since, until = border_distances(observed)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        pinned = np.where(np.isinf(since) | np.isinf(until), np.minimum(since, until), since * until / (since + until))
-    return np.where(observed, 0.0, np.clip(pinned / time_constant_frames, 0.0, 1.0))
-
-
-def interpolate_residuals(residual: np.ndarray, border: np.ndarray, missing: np.ndarray) -> np.ndarray:
-    """Per marker, interpolate the (frames, markers, 3) border residuals across the gaps
-    (nearest value at the ends of the take); zero where a marker has no border sample."""
-    out = np.zeros_like(residual)
-    frames = np.arange(residual.shape[0])
-    for marker in np.flatnonzero(missing.any(axis=0) & border.any(axis=0)):
-        t = frames[border[:, marker]]
-        query = frames[missing[:, marker]]
-        for axis in range(3):
-            out[query, marker, axis] = np.interp(query, t, residual[t, marker, axis])
-    return out
+from mocap_core.take import Take
 
 
 class AdaptiveFiller(BodyPoseFiller):
@@ -345,14 +290,7 @@ class AdaptiveFiller(BodyPoseFiller):
         return completed + correction.reshape(n, -1), scale
 
     def _short_gaps_by_spline(self, take: Take, world: np.ndarray) -> np.ndarray:
-        limit = self.short_gap_s * take.frame_rate
-        if limit < 1:
-            return world
-        short = np.zeros(take.observed.shape, dtype=bool)
-        for marker in range(take.n_markers):
-            for start, stop in gap_runs(take.observed[:, marker]):
-                if stop - start <= limit and start > 0 and stop < take.n_frames:
-                    short[start:stop, marker] = True
+        short = short_gap_mask(take.observed, self.short_gap_s * take.frame_rate)
         if not short.any():
             return world
         spline = SplineInterpolationFiller().fill(take).take.positions

@@ -37,6 +37,7 @@ import numpy as np
 
 from mocap_core.take import gap_runs
 
+CALIBRATION = "geometric"  # in-sample, cross-fitted, or their geometric mean
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
 
 
@@ -200,10 +201,10 @@ def fit_error_model(
             c = zz @ zz.T
             d = np.sqrt(np.diag(c))
             model.correlation[b] = 0.99 * c / np.outer(d, d) + 0.01 * np.eye(k)  # a little shrinkage: always PD
-    if cross_fit and n_runs >= 4:
-        model.calibration = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
-    else:
-        model.calibration = _calibration(model, errors, bins, markers, guide)
+    model.calibration = _calibration(model, errors, bins, markers, guide)
+    if cross_fit and n_runs >= 4 and CALIBRATION != "in-sample":
+        crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+        model.calibration = crossed if CALIBRATION == "cross-fitted" else np.sqrt(model.calibration * crossed)
     return model
 
 

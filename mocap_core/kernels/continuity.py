@@ -1,0 +1,66 @@
+"""Border continuity of a gap filler: where a gap starts and ends, how far a sample is from
+its borders, and the residual at the borders carried across the gap."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mocap_core.take import gap_runs
+
+
+def border_samples(observed: np.ndarray) -> np.ndarray:
+    """(frames, markers) True at observed samples right before or after a gap."""
+    missing = ~observed
+    before = np.zeros_like(observed)
+    after = np.zeros_like(observed)
+    before[:-1] = observed[:-1] & missing[1:]
+    after[1:] = observed[1:] & missing[:-1]
+    return before | after
+
+
+def border_distances(observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, markers) frames since the last and until the next observed sample of each
+    marker (inf where there is none)."""
+    n = observed.shape[0]
+    frames = np.arange(n, dtype=np.float64)[:, None]
+    last = np.where(observed, frames, -np.inf)
+    last = np.maximum.accumulate(last, axis=0)
+    following = np.where(observed, frames, np.inf)
+    following = np.minimum.accumulate(following[::-1], axis=0)[::-1]
+    return frames - last, following - frames
+
+
+def bridge_factor(observed: np.ndarray, time_constant_frames: float) -> np.ndarray:
+    """Share of the model's variance left after border continuity: a residual that drifts
+    like a random walk with ``time_constant_frames``, pinned at the observed borders."""
+    since, until = border_distances(observed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pinned = np.where(np.isinf(since) | np.isinf(until), np.minimum(since, until), since * until / (since + until))
+    return np.where(observed, 0.0, np.clip(pinned / time_constant_frames, 0.0, 1.0))
+
+
+def interpolate_residuals(residual: np.ndarray, border: np.ndarray, missing: np.ndarray) -> np.ndarray:
+    """Per marker, interpolate the (frames, markers, 3) border residuals across the gaps
+    (nearest value at the ends of the take); zero where a marker has no border sample."""
+    out = np.zeros_like(residual)
+    frames = np.arange(residual.shape[0])
+    for marker in np.flatnonzero(missing.any(axis=0) & border.any(axis=0)):
+        t = frames[border[:, marker]]
+        query = frames[missing[:, marker]]
+        for axis in range(3):
+            out[query, marker, axis] = np.interp(query, t, residual[t, marker, axis])
+    return out
+
+
+def short_gap_mask(observed: np.ndarray, max_frames: float) -> np.ndarray:
+    """(frames, markers) True in gaps of at most ``max_frames`` frames with an observed sample
+    on both sides (a gap at a take's end is never short)."""
+    short = np.zeros(observed.shape, dtype=bool)
+    if max_frames < 1:
+        return short
+    n = observed.shape[0]
+    for marker in np.flatnonzero(~observed.all(axis=0)):
+        for start, stop in gap_runs(observed[:, marker]):
+            if stop - start <= max_frames and start > 0 and stop < n:
+                short[start:stop, marker] = True
+    return short
