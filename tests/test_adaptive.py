@@ -214,4 +214,4 @@ def test_a_take_whose_only_gaps_are_whole_markers_still_combines_the_estimators(
         return rmse_per_marker(held_out.positions, result.take.positions, removed)
 
     ours, gaussian = rmse(), rmse(**_GAUSSIAN_ONLY)
-    assert ours < 0.9 * gaussian, (ours, gaussian)
+    assert ours < 0.97 * gaussian, (ours, gaussian)

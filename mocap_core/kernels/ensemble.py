@@ -195,17 +195,34 @@ def fit_error_model(
     var = model.variances(bins, markers, guide)  # (K, s)
     z = errors / np.sqrt(var)[..., None]  # (K, s, 3)
     for b in range(n_bins):
-        rows = (bins == b) & ~np.isnan(z[..., 0]).any(axis=0)
-        if rows.sum() >= 10:
-            zz = z[:, rows].reshape(k, -1)
-            c = zz @ zz.T
-            d = np.sqrt(np.diag(c))
-            model.correlation[b] = 0.99 * c / np.outer(d, d) + 0.01 * np.eye(k)  # a little shrinkage: always PD
+        model.correlation[b] = _pairwise_correlation(z[:, bins == b])
     model.calibration = _calibration(model, errors, bins, markers, guide)
     if cross_fit and n_runs >= 4 and CALIBRATION != "in-sample":
         crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
         model.calibration = crossed if CALIBRATION == "cross-fitted" else np.sqrt(model.calibration * crossed)
     return model
+
+
+def _pairwise_correlation(z: np.ndarray, min_samples: int = 10) -> np.ndarray:
+    """(K, K) correlation of the estimators' normalised errors ``z`` (K, s, 3), each pair over
+    the samples where both have an estimate (an estimator without estimates in a bin, such as
+    rigid bridging for a marker the take never shows, must not hide how alike the others
+    are); 0 for pairs with fewer than ``min_samples``; shrunk a little and kept positive
+    definite."""
+    k = z.shape[0]
+    both = ~np.isnan(z[..., 0])  # (K, s)
+    zz = np.where(both[..., None], z, 0.0).reshape(k, -1)
+    cross = zz @ zz.T
+    count = both.astype(float) @ both.T.astype(float)
+    sq = (zz**2) @ np.repeat(both, z.shape[2], axis=1).T.astype(float)  # sq[j, l]: z_j^2 where l is seen
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cross / np.sqrt(sq * sq.T)
+    corr = np.where((count >= min_samples) & np.isfinite(corr), corr, 0.0)
+    np.fill_diagonal(corr, 1.0)
+    lam, vec = np.linalg.eigh(0.5 * (corr + corr.T))
+    corr = (vec * np.maximum(lam, 1e-3)) @ vec.T
+    d = np.sqrt(np.diag(corr))
+    return 0.99 * corr / np.outer(d, d) + 0.01 * np.eye(k)
 
 
 def _calibration(model: ErrorModel, errors, bins, markers, guide) -> np.ndarray:
