@@ -71,3 +71,25 @@ def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_mod
 
     with_affine, without = rmse(), rmse(barycentric_estimator=False)
     assert with_affine < 0.95 * without, (with_affine, without)
+
+
+def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_estimate(liu_model_small, sample_takes):
+    """A marker hidden for the whole take: rigid bridging has no estimate, and the Gaussian's
+    and the affine member's errors are still correlated as measured on the samples they share."""
+    from mocap_core.kernels.ensemble import _pairwise_correlation
+    from mocap_core.kernels.rigid import distance_spread
+
+    take = sample_takes["85_02.c3d"]
+    removed = np.zeros(take.observed.shape, dtype=bool)
+    removed[:, CMU41.index("RTHI")] = True
+    gapped = take.with_missing(removed & take.observed)
+    filler = AdaptiveFiller(prior_model=liu_model_small, take_pca_estimator=False).fit()
+    estimates, _, _, _ = filler._estimators(gapped, distance_spread(gapped.positions))
+    t, i = np.nonzero(removed & take.observed)
+    errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior
+    assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()
+    corr = _pairwise_correlation(errors)
+    a, b = errors[0].ravel(), errors[1].ravel()
+    direct = (a @ b) / np.sqrt((a @ a) * (b @ b))
+    assert abs(corr[0, 1] - 0.99 * direct) < 0.02, (corr[0, 1], direct)
+    assert corr[0, 2] == 0.0 and corr[1, 2] == 0.0
