@@ -30,19 +30,24 @@ def run_demo(workdir: Path, seed: int = 0) -> dict[str, dict[int, float]]:
     save_model(model, workdir / "model")
     methods = {name: build_filler(name, model) for name in METHODS}
     table: dict[str, dict[int, float]] = {name: {} for name in methods}
+    filled_share: dict[str, dict[int, float]] = {name: {} for name in methods}
     for n in MISSING:
         removed = window_gaps(truth.n_frames, truth.n_markers, n, round(truth.frame_rate), seed) & truth.observed
         gapped = truth.with_missing(removed)
         for name, method in methods.items():
             result = method.fill(gapped)
             table[name][n] = rmse_per_marker(truth.positions, result.take.positions, removed)
+            filled_share[name][n] = float(result.filled[removed].mean())
             if name == "adaptive" and n == MISSING[-1]:
                 write_filled_c3d(SAMPLES / TEST_FILE, result.take, workdir / f"filled_{TEST_FILE}")
     print(f"\nRMSE in mm per missing marker on {TEST_FILE} (held out of training),")
-    print("N markers missing, a new random set every second:")
-    print(f"{'method':<12}" + "".join(f"{'N=' + str(n):>10}" for n in MISSING))
+    print("N markers missing, a new random set every second; each method is scored on the samples")
+    print("it filled (in brackets where it left some missing, e.g. a marker hidden for the whole take):")
+    print(f"{'method':<12}" + "".join(f"{'N=' + str(n):>16}" for n in MISSING))
     for name, row in table.items():
-        print(f"{name:<12}" + "".join(f"{row[n]:>10.1f}" for n in MISSING))
+        share = filled_share[name]
+        cells = [f"{row[n]:.1f}" + (f" ({share[n]:.0%})" if share[n] < 0.9995 else "") for n in MISSING]
+        print(f"{name:<12}" + "".join(f"{cell:>16}" for cell in cells))
     print(f"\nmodel: {workdir / 'model'}   filled take (N={MISSING[-1]}): {workdir / ('filled_' + TEST_FILE)}")
     return table
 
