@@ -24,7 +24,8 @@ every filled sample.
    shifted in time, hides observed samples; the estimators' errors there, binned by distance
    from the gap borders, per marker and against each one's per-sample guide, give the
    minimum-variance combination weights and the calibrated std. The take's EM starts from
-   the validation take's model (``warm_em_iterations``). Markers the take never shows get
+   the validation take's model (``warm_em_iterations``). ``calibration``: how the std is
+   scaled, see ``kernels.ensemble``. Markers the take never shows get
    an error model of their own, by hiding for the whole take the seen marker nearest to
    each (in the trained mean pose). Without self-validation, rigid bridging overrides the
    Gaussian where it has an estimate.
@@ -75,6 +76,7 @@ class AdaptiveFiller(BodyPoseFiller):
         rigid_step_s: float = 1 / 30,
         self_validation: bool = True,
         validation_prior_gaps: float = 1.0,
+        calibration: str = "geometric",
         warm_em_iterations: int = 10,
         error_guides: bool = True,
         prior_estimator: bool = True,
@@ -99,6 +101,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.rigid_step_s = rigid_step_s
         self.self_validation = self_validation
         self.validation_prior_gaps = validation_prior_gaps
+        self.calibration = calibration
         self.warm_em_iterations = warm_em_iterations
         self.error_guides = error_guides
         self.prior_estimator = prior_estimator
@@ -210,9 +213,9 @@ class AdaptiveFiller(BodyPoseFiller):
         bins = distance_bins(check.observed, take.frame_rate)
         errors = checked[:, t, i] - take.positions[t, i]
         runs = gap_ids(hidden)[t, i]
-        errors_model = fit_error_model(
-            errors, bins[t, i], i, runs, checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps
-        )
+        prior_gaps = self.validation_prior_gaps
+        args = (bins[t, i], i, runs, checked_guide[:, t, i], take.n_markers, prior_gaps, self.calibration)
+        errors_model = fit_error_model(errors, *args)
         unseen = ~take.observed.any(axis=0)
         unseen_model = self._unseen_error_model(take, spread, unseen) if unseen.any() else None
         world, std = estimates[0].copy(), std.copy()
@@ -242,9 +245,8 @@ class AdaptiveFiller(BodyPoseFiller):
         t, i = np.nonzero(hidden)
         errors = checked[:, t, i] - take.positions[t, i]
         bins = distance_bins(check.observed, take.frame_rate)[t, i]
-        return fit_error_model(
-            errors, bins, i, gap_ids(hidden)[t, i], checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps
-        )
+        args = (gap_ids(hidden)[t, i], checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps)
+        return fit_error_model(errors, bins, i, *args, self.calibration)
 
     def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""

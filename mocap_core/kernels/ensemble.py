@@ -37,7 +37,7 @@ import numpy as np
 
 from mocap_core.take import gap_runs
 
-CALIBRATION = "geometric"  # in-sample, cross-fitted, or their geometric mean
+CALIBRATIONS = ("geometric", "in-sample", "cross-fitted")
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
 
 
@@ -141,7 +141,7 @@ def fit_error_model(
     guide: np.ndarray,
     n_markers: int,
     prior_gaps: float,
-    cross_fit: bool = True,
+    calibration: str = "geometric",
 ) -> ErrorModel | None:
     """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
     had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
@@ -197,9 +197,11 @@ def fit_error_model(
     for b in range(n_bins):
         model.correlation[b] = _pairwise_correlation(z[:, bins == b])
     model.calibration = _calibration(model, errors, bins, markers, guide)
-    if cross_fit and n_runs >= 4 and CALIBRATION != "in-sample":
+    if calibration not in CALIBRATIONS:
+        raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
+    if n_runs >= 4 and calibration != "in-sample":
         crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
-        model.calibration = crossed if CALIBRATION == "cross-fitted" else np.sqrt(model.calibration * crossed)
+        model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
     return model
 
 
@@ -246,7 +248,7 @@ def _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, pri
     for parity in (0, 1):
         fit, test = runs % 2 != parity, runs % 2 == parity
         half = fit_error_model(
-            errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps, cross_fit=False
+            errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps, "in-sample"
         )
         if half is None or not test.any():
             continue
