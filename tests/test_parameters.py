@@ -33,6 +33,10 @@ def test_fill_time_settings_are_typed_and_checked():
     with pytest.raises(ValueError, match="expected true or false"):
         check_settings("adaptive", {"border_correction": "maybe"})
     assert "prior_model" not in fill_time_defaults("adaptive")
+    # a named choice passes as a name (as MLflow's params do); the filler refuses a wrong one
+    assert check_settings("adaptive", {"calibration": " in-sample "}) == {"calibration": "in-sample"}
+    with pytest.raises(ValueError, match="expected a name"):
+        check_settings("adaptive", {"calibration": ""})
 
 
 def test_parsers():

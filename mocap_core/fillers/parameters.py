@@ -37,6 +37,10 @@ def parse_int_list(text: str) -> list[int]:
 
 def _coerce(owner: str, key: str, default: object, value: object) -> object:
     what = f"{owner}: {key}={value!r}"
+    if isinstance(default, str):  # a named choice; the filler checks it
+        if isinstance(value, str) and value.strip():
+            return value.strip()
+        raise ValueError(f"{what}: expected a name")
     if isinstance(value, str):
         text = value.strip().lower()
         if text in ("none", "null", ""):
