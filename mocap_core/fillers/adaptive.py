@@ -205,22 +205,15 @@ class AdaptiveFiller(BodyPoseFiller):
         # Self-validation: hide more samples in gaps like the take's own, measure every
         # estimator there, combine by the measured errors. The validation take's pose model never
         # sees the samples it is scored on; the take's own EM starts from it.
-        hidden = validation_mask(take.observed)
-        check = take.with_missing(hidden)
-        checked, checked_guide, _, model = self._estimators(check, spread)
+        errors_model, model = self._validated(take, validation_mask(take.observed), spread)
         estimates, guide, std, _ = self._estimators(take, spread, model)
-        t, i = np.nonzero(hidden)
-        bins = distance_bins(check.observed, take.frame_rate)
-        errors = checked[:, t, i] - take.positions[t, i]
-        runs = gap_ids(hidden)[t, i]
-        prior_gaps = self.validation_prior_gaps
-        args = (bins[t, i], i, runs, checked_guide[:, t, i], take.n_markers, prior_gaps, self.calibration)
-        errors_model = fit_error_model(errors, *args)
         unseen = ~take.observed.any(axis=0)
         unseen_model = self._unseen_error_model(take, spread, unseen) if unseen.any() else None
+        if unseen_model is None:
+            unseen_model = errors_model
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
-        for model_, part in ((errors_model, ~unseen), (unseen_model or errors_model, unseen)):
+        for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
             if model_ is None:
                 continue
             t, i = np.nonzero(~take.observed & part[None, :])
@@ -229,24 +222,30 @@ class AdaptiveFiller(BodyPoseFiller):
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
+    def _validated(self, take: Take, hidden: np.ndarray, spread):
+        """The estimators' error model measured on ``hidden`` observed samples of ``take``
+        (None without any), and the pose model fitted to the take without them."""
+        check = take.with_missing(hidden)
+        checked, checked_guide, _, model = self._estimators(check, spread)
+        t, i = np.nonzero(hidden)
+        errors = checked[:, t, i] - take.positions[t, i]
+        bins = distance_bins(check.observed, take.frame_rate)[t, i]
+        runs, guide = gap_ids(hidden)[t, i], checked_guide[:, t, i]
+        prior_gaps = self.validation_prior_gaps
+        return fit_error_model(errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration), model
+
     def _unseen_error_model(self, take: Take, spread, unseen: np.ndarray):
         """Error model for markers the take never shows: measured by hiding, for the whole
         take, the seen marker nearest (in the trained mean pose) to each unseen one."""
         mean = self.body_space_.pose_prior.mean.reshape(take.n_markers, 3)
         distance = np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
-        seen = np.flatnonzero(~unseen & (take.observed.sum(axis=0) > 0))
+        seen = np.flatnonzero(~unseen)
         if len(seen) <= self.min_observed_markers:
             return None
         proxies = np.unique(seen[np.argmin(distance[np.ix_(np.flatnonzero(unseen), seen)], axis=1)])
         hidden = np.zeros_like(take.observed)
         hidden[:, proxies] = take.observed[:, proxies]
-        check = take.with_missing(hidden)
-        checked, checked_guide, _, _ = self._estimators(check, spread)
-        t, i = np.nonzero(hidden)
-        errors = checked[:, t, i] - take.positions[t, i]
-        bins = distance_bins(check.observed, take.frame_rate)[t, i]
-        args = (gap_ids(hidden)[t, i], checked_guide[:, t, i], take.n_markers, self.validation_prior_gaps)
-        return fit_error_model(errors, bins, i, *args, self.calibration)
+        return self._validated(take, hidden, spread)[0]
 
     def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""
