@@ -151,10 +151,23 @@ def fit_error_model(
     geometric mean) ** g``, g the within-bin regression slope of log squared error on log
     guide (clipped to [0, 1]). A marker's factor averages its gaps (errors within one gap are
     one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps."""
-    k, s, _ = errors.shape
-    n_bins = len(_BIN_EDGES_S) + 1
-    if s == 0:
+    if calibration not in CALIBRATIONS:
+        raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
+    if errors.shape[1] == 0:
         return None
+    model = _error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+    sums, counts = _normalised_square_sums(model, errors, bins, markers, guide)
+    model.calibration = _calibration(sums, counts)
+    if runs.max() + 1 >= 4 and calibration != "in-sample":
+        crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+        model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
+    return model
+
+
+def _error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) -> ErrorModel:
+    """The error model of ``fit_error_model`` before calibration (calibration 1)."""
+    k = errors.shape[0]
+    n_bins = len(_BIN_EDGES_S) + 1
     sq = (errors**2).mean(axis=2)  # per-axis squared error (K, s)
     bin_mse = np.ones((k, n_bins))
     factor = np.ones((k, n_markers))
@@ -196,12 +209,6 @@ def fit_error_model(
     z = errors / np.sqrt(var)[..., None]  # (K, s, 3)
     for b in range(n_bins):
         model.correlation[b] = _pairwise_correlation(z[:, bins == b])
-    model.calibration = _calibration(model, errors, bins, markers, guide)
-    if calibration not in CALIBRATIONS:
-        raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
-    if n_runs >= 4 and calibration != "in-sample":
-        crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
-        model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
     return model
 
 
@@ -227,15 +234,21 @@ def _pairwise_correlation(z: np.ndarray, min_samples: int = 10) -> np.ndarray:
     return 0.99 * corr / np.outer(d, d) + 0.01 * np.eye(k)
 
 
-def _calibration(model: ErrorModel, errors, bins, markers, guide) -> np.ndarray:
-    """(bins,) mean squared normalised error of the combination on the given samples."""
+def _normalised_square_sums(model: ErrorModel, errors, bins, markers, guide) -> tuple[np.ndarray, np.ndarray]:
+    """Per bin, the sum of the squared normalised errors of an uncalibrated ``model``'s
+    combination, and their count."""
     n_bins = len(_BIN_EDGES_S) + 1
     combined, variance = model.combine(errors, bins, markers, guide)  # errors combine linearly
     ok = ~np.isnan(variance)
     counts = np.bincount(bins[ok], minlength=n_bins)
     sums = np.bincount(bins[ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
+    return sums, counts
+
+
+def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """(bins,) mean squared normalised error per bin (empty bins from their neighbours)."""
     if not counts.sum():
-        return np.ones(n_bins)
+        return np.ones(len(counts))
     return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
@@ -247,16 +260,14 @@ def _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, pri
     sums, counts = np.zeros(n_bins), np.zeros(n_bins)
     for parity in (0, 1):
         fit, test = runs % 2 != parity, runs % 2 == parity
-        half = fit_error_model(
-            errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps, "in-sample"
-        )
-        if half is None or not test.any():
+        if not fit.any() or not test.any():
             continue
-        half.calibration = np.ones(n_bins)
-        combined, variance = half.combine(errors[:, test], bins[test], markers[test], guide[:, test])
-        ok = ~np.isnan(variance)
-        counts += np.bincount(bins[test][ok], minlength=n_bins)
-        sums += np.bincount(bins[test][ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
-    if not counts.sum():
-        return np.ones(n_bins)
-    return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
+        half = _error_statistics(
+            errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps
+        )
+        part_sums, part_counts = _normalised_square_sums(
+            half, errors[:, test], bins[test], markers[test], guide[:, test]
+        )
+        sums += part_sums
+        counts += part_counts
+    return _calibration(sums, counts)
