@@ -1,16 +1,13 @@
 """The low-dimensional Kalman smoother (Burke & Lasenby 2016) on real cmu41 takes."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from sklearn.base import clone
 
 from mocap_core import CMU41, LinearInterpolationFiller, read_take
-from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
+from mocap_core.evaluation.protocol import rmse_per_marker, single_gaps, window_gaps
 from mocap_core.fillers.kalman import KalmanSmootherFiller
-
-CMU41_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu41"
+from tests.conftest import CMU41_DIR
 
 
 @pytest.fixture(scope="module")
@@ -22,13 +19,7 @@ def take():
 
 
 def _two_second_gaps(take, n_markers=5, seed=0):
-    rng = np.random.default_rng(seed)
-    length = round(2 * take.frame_rate)
-    removed = np.zeros(take.observed.shape, dtype=bool)
-    for marker in rng.choice(take.n_markers, n_markers, replace=False):
-        start = rng.integers(1, take.n_frames - length)
-        removed[start : start + length, marker] = True
-    return removed & take.observed
+    return single_gaps(take.n_frames, take.n_markers, n_markers, round(2 * take.frame_rate), seed) & take.observed
 
 
 def _check_merge(result, gapped):
@@ -38,29 +29,27 @@ def _check_merge(result, gapped):
     assert not np.isnan(result.take.positions[result.filled]).any()
 
 
-def test_two_second_gaps_beat_linear_interpolation(take):
-    removed = _two_second_gaps(take)
+def _fills_all_and_beats_linear(take, removed):
     gapped = take.with_missing(removed)
-    assert gapped.observed.all(axis=1).sum() > 100  # complete frames elsewhere: the paper's own PCA
     result = KalmanSmootherFiller().fill(gapped)
     _check_merge(result, gapped)
     assert result.n_unfilled == 0
     ours = rmse_per_marker(take.positions, result.take.positions, removed)
     linear = rmse_per_marker(take.positions, LinearInterpolationFiller().fill(gapped).take.positions, removed)
     assert ours < 0.5 * linear, (ours, linear)
+
+
+def test_two_second_gaps_beat_linear_interpolation(take):
+    removed = _two_second_gaps(take)
+    assert take.with_missing(removed).observed.all(axis=1).sum() > 100  # complete frames elsewhere: the paper's PCA
+    _fills_all_and_beats_linear(take, removed)
 
 
 @pytest.mark.parametrize("n_missing", [5, 10])
 def test_no_complete_frame_fills_and_beats_linear_interpolation(take, n_missing):
     removed = window_gaps(take.n_frames, take.n_markers, n_missing, round(take.frame_rate), seed=0) & take.observed
-    gapped = take.with_missing(removed)
-    assert not gapped.observed.all(axis=1).any()  # the original method would have no PCA to build
-    result = KalmanSmootherFiller().fill(gapped)
-    _check_merge(result, gapped)
-    assert result.n_unfilled == 0
-    ours = rmse_per_marker(take.positions, result.take.positions, removed)
-    linear = rmse_per_marker(take.positions, LinearInterpolationFiller().fill(gapped).take.positions, removed)
-    assert ours < 0.5 * linear, (ours, linear)
+    assert not take.with_missing(removed).observed.all(axis=1).any()  # the original method would have no PCA
+    _fills_all_and_beats_linear(take, removed)
 
 
 def test_sparse_frames_and_unseen_markers_stay_missing(take):

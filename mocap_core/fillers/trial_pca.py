@@ -221,7 +221,8 @@ class TrialPCAFiller(BaseEstimator):
         return left
 
     def _take_pca(self, p, seen, frames, todo, dist, out, start=None) -> None:
-        """The extension: per-marker weighted PCA of the take, iterated from linear interpolation."""
+        """The extension: per-marker weighted PCA of the take, iterated from linear
+        interpolation (or from ``start`` where it has an estimate)."""
         n = len(seen)
         est = _linear_fill(out, ~np.isnan(out[:, :, 0]), frames.astype(float))
         if start is not None:  # a better first guess where one is given
