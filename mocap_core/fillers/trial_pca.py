@@ -45,10 +45,12 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from threadpoolctl import threadpool_limits
 
+from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
 
 KIND_GRAM_BYTES = 64 * 2**20
+MAX_PATTERN_LOOP = 64  # more missing patterns per marker: one latent projection per row instead
 MIN_TRAINING_FRAMES = 10  # fewer frames with the relevant markers seen: the extension fills the marker
 
 
@@ -228,32 +230,35 @@ class TrialPCAFiller(BaseEstimator):
         if start is not None:  # a better first guess where one is given
             est = np.where(np.isnan(out) & ~np.isnan(start), start, est)
         weight = np.exp(-(dist**2) / (2 * self.fallback_scale_mm**2))
-        kinds, kind = np.unique(seen, axis=0, return_inverse=True)  # which markers each frame sees
-        kind = kind.ravel()
+        groups = pattern_groups(~seen)  # which markers each frame sees
+        kinds = np.stack([observed for observed, _ in groups])
+        kind = np.empty(n, dtype=np.int64)
+        for j, (_, rows) in enumerate(groups):
+            kind[rows] = j
         # few distinct patterns (one per window under the paper's protocol): per-pattern sums,
         # while their scatter matrices fit in KIND_GRAM_BYTES
         d = 3 * seen.shape[1]
         few = len(kinds) <= min(KIND_GRAM_BYTES // (8 * d * d), n // 16)
-        grouped = [np.flatnonzero(kind == j) for j in range(len(kinds))] if few else None
-        seen3 = np.repeat(seen, 3, axis=1).astype(float)
+        seen3 = np.repeat(kinds, 3, axis=1).astype(float)  # (patterns, columns)
         for _ in range(self.n_iterations):
             centroid = est.mean(axis=1)
             y = (est - centroid[:, None]).reshape(n, -1)
-            y_seen = y * seen3  # hidden coordinates zeroed
             total, gram = y.sum(axis=0), y.T @ y
-            if grouped is not None:
-                kind_sum = np.stack([y[r].sum(axis=0) for r in grouped])
-                kind_gram = np.stack([y[r].T @ y[r] for r in grouped])
+            if few:
+                kind_sum = np.stack([y[rows].sum(axis=0) for _, rows in groups])
+                kind_gram = np.stack([y[rows].T @ y[rows] for _, rows in groups]).reshape(len(groups), -1)
             new = est.copy()
             for i in todo:
                 gap_rows = np.flatnonzero(~seen[:, i])
                 count = n - len(gap_rows)
                 if count < 2:
                     continue
-                if grouped is None:
-                    gap_sum, gap_gram = y[gap_rows].sum(axis=0), y[gap_rows].T @ y[gap_rows]
+                y_gap = y[gap_rows]
+                if few:  # sums over the patterns that hide marker i
+                    hides = (~kinds[:, i]).astype(float)
+                    gap_sum, gap_gram = hides @ kind_sum, (hides @ kind_gram).reshape(d, d)
                 else:
-                    gap_sum, gap_gram = kind_sum[~kinds[:, i]].sum(axis=0), kind_gram[~kinds[:, i]].sum(axis=0)
+                    gap_sum, gap_gram = y_gap.sum(axis=0), y_gap.T @ y_gap
                 mean = (total - gap_sum) / count
                 w = np.repeat(weight[i], 3)
                 cov = ((gram - gap_gram) / count - np.outer(mean, mean)) * np.outer(w, w)
@@ -262,14 +267,22 @@ class TrialPCAFiller(BaseEstimator):
                 noise = max(float(lam[k:].mean()), 1e-6 * float(lam[0]), 1e-12)
                 u = vec[:, :k]
                 used, which = np.unique(kind[gap_rows], return_inverse=True)
-                hidden = np.repeat(~kinds[used], 3, axis=1).astype(float)  # (patterns, columns)
+                hidden = 1.0 - seen3[used]  # (patterns, columns)
                 # PPCA posterior mean: (I - U_hᵀU_h)/noise + Λ⁻¹ in the latent space, per pattern
-                a = (np.eye(k) - (hidden[:, :, None] * u).transpose(0, 2, 1) @ u) / noise
+                outer = (u[:, :, None] * u[:, None, :]).reshape(d, k * k)
+                a = (np.eye(k) - (hidden @ outer).reshape(len(used), k, k)) / noise
                 a += np.diag(1.0 / np.maximum(lam[:k], 1e-12))
                 gain = np.linalg.solve(a, np.broadcast_to(u[3 * i : 3 * i + 3].T, (len(used), k, 3)))
-                uw = w[:, None] * u
-                proj = y_seen[gap_rows] @ uw - seen3[gap_rows] @ (mean[:, None] * uw)  # ((y - mean) w)_seen U
-                z = np.einsum("rk,rkj->rj", proj, gain[which.ravel()]) / noise
+                centred = y_gap - mean
+                if len(used) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
+                    maps = (1.0 - hidden)[:, :, None] * ((w[:, None] * u) @ gain) / noise  # (patterns, d, 3)
+                    z = np.empty((len(gap_rows), 3))
+                    by_pattern = np.split(np.argsort(which, kind="stable"), np.cumsum(np.bincount(which))[:-1])
+                    for p, rows in enumerate(by_pattern):
+                        z[rows] = centred[rows] @ maps[p]
+                else:  # many patterns: through the latent space, row by row
+                    proj = (centred * seen3[kind[gap_rows]]) @ (w[:, None] * u)
+                    z = np.einsum("rk,rkj->rj", proj, gain[which.ravel()]) / noise
                 new[gap_rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[gap_rows]
             est = new
         out[:, todo] = est[:, todo]
