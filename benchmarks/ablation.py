@@ -59,6 +59,7 @@ VARIANTS = {
     "no affine estimator": dict(barycentric_estimator=False),
     "no take PCA estimator": dict(take_pca_estimator=False),
     "no rigid bridging": dict(rigid_bridging=False),
+    "no gap probes": dict(gap_probes=False),
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
     "no prior model's estimate": dict(prior_estimator=False),

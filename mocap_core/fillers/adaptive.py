@@ -25,10 +25,14 @@ every filled sample.
    from the gap borders, per marker and against each one's per-sample guide, give the
    minimum-variance combination weights and the calibrated std. The take's EM starts from
    the validation take's model (``warm_em_iterations``). ``calibration``: how the std is
-   scaled, see ``kernels.ensemble``. Markers the take never shows get
-   an error model of their own, by hiding for the whole take the seen marker nearest to
-   each (in the trained mean pose). Without self-validation, rigid bridging overrides the
-   Gaussian where it has an estimate.
+   scaled, see ``kernels.ensemble``. Gap probes (``gap_probes``, ``kernels.probes``): while a
+   marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the
+   validation take (while frames keep more than ``1 - probe_max_missing_share`` of the
+   markers); the estimators' errors there scale their error variances over that very gap
+   (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps).
+   Markers the take never shows get an error model of their own, by hiding for the whole
+   take the seen marker nearest to each. Without self-validation, rigid bridging overrides
+   the Gaussian where it has an estimate.
 7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
 
 The switches above and ``use_take_statistics``, ``border_correction``, ``self_validation``,
@@ -47,10 +51,11 @@ from mocap_core.fillers.interpolation import SplineInterpolationFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
-from mocap_core.kernels.continuity import border_samples, bridge_factor, interpolate_residuals, short_gap_mask
+from mocap_core.kernels.continuity import bridge_factor, correct_borders, short_gap_mask
 from mocap_core.kernels.ensemble import distance_bins, fit_error_model, gap_ids, validation_mask
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.precision import fit_gaussian_map
+from mocap_core.kernels.probes import gap_factors, gap_probes, unseen_proxies
 from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
@@ -84,6 +89,9 @@ class AdaptiveFiller(BodyPoseFiller):
         take_pca_iterations: int = 3,
         barycentric_estimator: bool = True,
         barycentric_donors: int = 6,
+        gap_probes: bool = True,
+        probe_max_missing_share: float = 0.35,
+        probe_prior_gaps: float = 1.0,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
@@ -109,6 +117,9 @@ class AdaptiveFiller(BodyPoseFiller):
         self.take_pca_iterations = take_pca_iterations
         self.barycentric_estimator = barycentric_estimator
         self.barycentric_donors = barycentric_donors
+        self.gap_probes = gap_probes
+        self.probe_max_missing_share = probe_max_missing_share
+        self.probe_prior_gaps = probe_prior_gaps
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
 
@@ -205,26 +216,38 @@ class AdaptiveFiller(BodyPoseFiller):
         # Self-validation: hide more samples in gaps like the take's own, measure every
         # estimator there, combine by the measured errors. The validation take's pose model never
         # sees the samples it is scored on; the take's own EM starts from it.
-        errors_model, model = self._validated(take, validation_mask(take.observed), spread)
+        hidden, probed = validation_mask(take.observed), None
+        distance = self._mean_pose_distances(take.n_markers)
+        if self.gap_probes:
+            min_frames = int(self.short_gap_s * take.frame_rate) + 1
+            share = self.probe_max_missing_share
+            probes, probed = gap_probes(take.observed, take.observed & ~hidden, distance, min_frames, share)
+            hidden = hidden | probes
+        errors_model, model, factors = self._validated(take, hidden, spread, probed)
         estimates, guide, std, _ = self._estimators(take, spread, model)
         unseen = ~take.observed.any(axis=0)
-        unseen_model = self._unseen_error_model(take, spread, unseen) if unseen.any() else None
+        unseen_model = None
+        if unseen.any() and (~unseen).sum() > self.min_observed_markers:
+            unseen_model = self._validated(take, unseen_proxies(take.observed, distance), spread)[0]
         if unseen_model is None:
             unseen_model = errors_model
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
+        real_gaps = gap_ids(~take.observed)
         for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
             if model_ is None:
                 continue
             t, i = np.nonzero(~take.observed & part[None, :])
-            combined, variance = model_.combine(estimates[:, t, i], bins[t, i], i, guide[:, t, i])
+            scale = None if factors is None else factors[:, real_gaps[t, i]]
+            combined, variance = model_.combine(estimates[:, t, i], bins[t, i], i, guide[:, t, i], scale)
             world[t, i] = combined
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
-    def _validated(self, take: Take, hidden: np.ndarray, spread):
+    def _validated(self, take: Take, hidden: np.ndarray, spread, probed=None):
         """The estimators' error model measured on ``hidden`` observed samples of ``take``
-        (None without any), and the pose model fitted to the take without them."""
+        (None without any), the pose model fitted to the take without them, and, with
+        ``probed`` (see ``kernels.probes.gap_probes``), the factors of every real gap."""
         check = take.with_missing(hidden)
         checked, checked_guide, _, model = self._estimators(check, spread)
         t, i = np.nonzero(hidden)
@@ -232,20 +255,16 @@ class AdaptiveFiller(BodyPoseFiller):
         bins = distance_bins(check.observed, take.frame_rate)[t, i]
         runs, guide = gap_ids(hidden)[t, i], checked_guide[:, t, i]
         prior_gaps = self.validation_prior_gaps
-        return fit_error_model(errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration), model
+        errors_model = fit_error_model(errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration)
+        if probed is None or errors_model is None:
+            return errors_model, model, None
+        p, n_gaps = probed[t, i] >= 0, int(gap_ids(~take.observed).max()) + 1
+        args = errors[:, p], bins[p], i[p], guide[:, p], probed[t, i][p], n_gaps, self.probe_prior_gaps
+        return errors_model, model, gap_factors(errors_model, *args)
 
-    def _unseen_error_model(self, take: Take, spread, unseen: np.ndarray):
-        """Error model for markers the take never shows: measured by hiding, for the whole
-        take, the seen marker nearest (in the trained mean pose) to each unseen one."""
-        mean = self.body_space_.pose_prior.mean.reshape(take.n_markers, 3)
-        distance = np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
-        seen = np.flatnonzero(~unseen)
-        if len(seen) <= self.min_observed_markers:
-            return None
-        proxies = np.unique(seen[np.argmin(distance[np.ix_(np.flatnonzero(unseen), seen)], axis=1)])
-        hidden = np.zeros_like(take.observed)
-        hidden[:, proxies] = take.observed[:, proxies]
-        return self._validated(take, hidden, spread)[0]
+    def _mean_pose_distances(self, n_markers: int) -> np.ndarray:
+        mean = self.body_space_.pose_prior.mean.reshape(n_markers, 3)
+        return np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
 
     def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""
@@ -257,7 +276,8 @@ class AdaptiveFiller(BodyPoseFiller):
         model = None
         if len(rows):
             completed, var, model = self._estimate(body[rows], start)
-            completed, scale = self._correct_borders(body[rows], completed, model, take.observed[rows])
+            share = self.border_max_missing_share if self.border_correction else None
+            completed, scale = correct_borders(body[rows], completed, model, take.observed[rows], share)
             estimate[rows], variance[rows] = completed, var * scale
         world = to_world(estimate.reshape(n, m, 3), frames)
         world = np.where(take.observed[..., None], np.nan, world)
@@ -265,30 +285,6 @@ class AdaptiveFiller(BodyPoseFiller):
         if self.border_correction:
             std = std * np.sqrt(bridge_factor(take.observed, self.residual_time_s * take.frame_rate))
         return world, std, model
-
-    def _correct_borders(self, body, completed, model, observed) -> tuple[np.ndarray, float]:
-        """Border continuity, and the factor by which the model's variance understates its
-        errors on this take, measured on the border samples predicted as if missing."""
-        n, m = observed.shape
-        border = border_samples(observed)
-        if not border.any():
-            return completed, 1.0
-        rows = np.flatnonzero(border.any(axis=1))  # only frames with a border sample are probed
-        probe = body[rows].reshape(len(rows), m, 3).copy()
-        probe[border[rows]] = np.nan
-        predicted, probe_var, _ = conditional(probe.reshape(len(rows), -1), model)
-        residual = np.zeros((n, m, 3))
-        residual[rows] = np.where(border[rows][..., None], (body[rows] - predicted).reshape(len(rows), m, 3), 0.0)
-        var = probe_var.reshape(len(rows), m, 3)[border[rows]]
-        scale = float(np.mean(residual[border] ** 2) / max(float(np.mean(var)), 1e-9))
-        scale = max(scale, 1.0)
-        if not self.border_correction:
-            return completed, scale
-        correction = interpolate_residuals(residual, border, ~observed)
-        # With many markers missing the border residuals are poor guides (measured by LOSO).
-        keep = (~observed).mean(axis=1) <= self.border_max_missing_share
-        correction *= keep[:, None, None]
-        return completed + correction.reshape(n, -1), scale
 
     def _short_gaps_by_spline(self, take: Take, world: np.ndarray) -> np.ndarray:
         short = short_gap_mask(take.observed, self.short_gap_s * take.frame_rate)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap_core.kernels.gaussian import GaussianModel, conditional
 from mocap_core.take import gap_runs
 
 
@@ -64,3 +65,31 @@ def short_gap_mask(observed: np.ndarray, max_frames: float) -> np.ndarray:
             if stop - start <= max_frames and start > 0 and stop < n:
                 short[start:stop, marker] = True
     return short
+
+
+def correct_borders(
+    body: np.ndarray, completed: np.ndarray, model: GaussianModel, observed: np.ndarray, max_missing_share: float | None
+) -> tuple[np.ndarray, float]:
+    """Border continuity for poses ``body`` (frames, 3m; NaN = missing) completed by
+    ``model``: the same estimate made at the observed gap borders as if missing there, its
+    residuals interpolated across the gap and added (in frames where at most
+    ``max_missing_share`` of the markers are missing; None = no correction); and the factor
+    (at least 1) by which the model's variance understates its errors on the border samples."""
+    n, m = observed.shape
+    border = border_samples(observed)
+    if not border.any():
+        return completed, 1.0
+    rows = np.flatnonzero(border.any(axis=1))  # only frames with a border sample are probed
+    probe = body[rows].reshape(len(rows), m, 3).copy()
+    probe[border[rows]] = np.nan
+    predicted, probe_var, _ = conditional(probe.reshape(len(rows), -1), model)
+    residual = np.zeros((n, m, 3))
+    residual[rows] = np.where(border[rows][..., None], (body[rows] - predicted).reshape(len(rows), m, 3), 0.0)
+    var = probe_var.reshape(len(rows), m, 3)[border[rows]]
+    scale = max(float(np.mean(residual[border] ** 2) / max(float(np.mean(var)), 1e-9)), 1.0)
+    if max_missing_share is None:
+        return completed, scale
+    correction = interpolate_residuals(residual, border, ~observed)
+    # With many markers missing the border residuals are poor guides (measured by LOSO).
+    correction *= ((~observed).mean(axis=1) <= max_missing_share)[:, None, None]
+    return completed + correction.reshape(n, -1), scale

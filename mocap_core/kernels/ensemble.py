@@ -99,13 +99,13 @@ class ErrorModel:
         rel = guide / self.guide_centre[:, bins]
         return np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** self.exponent[:, None]
 
-    def combine(self, estimates, bins, markers, guide) -> tuple[np.ndarray, np.ndarray]:
+    def combine(self, estimates, bins, markers, guide, scale=None) -> tuple[np.ndarray, np.ndarray]:
         """``estimates`` (K, s, 3), NaN where an estimator has none, and each estimator's
         per-sample guide (K, s) -> (s, 3) combined estimate and (s,) calibrated per-axis
-        variance (NaN where no estimator has one)."""
+        variance (NaN where no estimator has one); ``scale`` (K, s) multiplies the variances."""
         k = estimates.shape[0]
         available = ~np.isnan(estimates[..., 0])  # (K, s)
-        var = self.variances(bins, markers, guide)
+        var = self.variances(bins, markers, guide) * (1.0 if scale is None else scale)
         std = np.sqrt(np.where(available, var, 1e12))
         cov = self.correlation[bins] * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
         cov += 1e-9 * np.eye(k) * cov.diagonal(axis1=1, axis2=2).max(axis=1)[:, None, None]
