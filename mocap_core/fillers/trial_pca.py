@@ -240,6 +240,7 @@ class TrialPCAFiller(BaseEstimator):
         d = 3 * seen.shape[1]
         few = len(kinds) <= min(KIND_GRAM_BYTES // (8 * d * d), n // 16)
         seen3 = np.repeat(kinds, 3, axis=1).astype(float)  # (patterns, columns)
+        n_missing = (~seen).sum(axis=0)
         for _ in range(self.n_iterations):
             centroid = est.mean(axis=1)
             y = (est - centroid[:, None]).reshape(n, -1)
@@ -249,15 +250,15 @@ class TrialPCAFiller(BaseEstimator):
                 kind_gram = np.stack([y[rows].T @ y[rows] for _, rows in groups]).reshape(len(groups), -1)
             new = est.copy()
             for i in todo:
-                gap_rows = np.flatnonzero(~seen[:, i])
-                count = n - len(gap_rows)
+                hiding = np.flatnonzero(~kinds[:, i])  # the patterns that hide marker i
+                count = n - n_missing[i]
                 if count < 2:
                     continue
-                y_gap = y[gap_rows]
                 if few:  # sums over the patterns that hide marker i
-                    hides = (~kinds[:, i]).astype(float)
-                    gap_sum, gap_gram = hides @ kind_sum, (hides @ kind_gram).reshape(d, d)
+                    weights = (~kinds[:, i]).astype(float)
+                    gap_sum, gap_gram = weights @ kind_sum, (weights @ kind_gram).reshape(d, d)
                 else:
+                    y_gap = y[~seen[:, i]]
                     gap_sum, gap_gram = y_gap.sum(axis=0), y_gap.T @ y_gap
                 mean = (total - gap_sum) / count
                 w = np.repeat(weight[i], 3)
@@ -266,23 +267,24 @@ class TrialPCAFiller(BaseEstimator):
                 k = min(_n_kept(lam, self.fallback_variance), len(lam) - 1)
                 noise = max(float(lam[k:].mean()), 1e-6 * float(lam[0]), 1e-12)
                 u = vec[:, :k]
-                used, which = np.unique(kind[gap_rows], return_inverse=True)
-                hidden = 1.0 - seen3[used]  # (patterns, columns)
                 # PPCA posterior mean: (I - U_hᵀU_h)/noise + Λ⁻¹ in the latent space, per pattern
                 outer = (u[:, :, None] * u[:, None, :]).reshape(d, k * k)
-                a = (np.eye(k) - (hidden @ outer).reshape(len(used), k, k)) / noise
+                a = (np.eye(k) - ((1.0 - seen3[hiding]) @ outer).reshape(len(hiding), k, k)) / noise
                 a += np.diag(1.0 / np.maximum(lam[:k], 1e-12))
-                gain = np.linalg.solve(a, np.broadcast_to(u[3 * i : 3 * i + 3].T, (len(used), k, 3)))
-                centred = y_gap - mean
-                if len(used) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
-                    maps = (1.0 - hidden)[:, :, None] * ((w[:, None] * u) @ gain) / noise  # (patterns, d, 3)
-                    z = np.empty((len(gap_rows), 3))
-                    by_pattern = np.split(np.argsort(which, kind="stable"), np.cumsum(np.bincount(which))[:-1])
-                    for p, rows in enumerate(by_pattern):
-                        z[rows] = centred[rows] @ maps[p]
+                gain = np.linalg.solve(a, np.broadcast_to(u[3 * i : 3 * i + 3].T, (len(hiding), k, 3)))
+                if len(hiding) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
+                    maps = seen3[hiding][:, :, None] * ((w[:, None] * u) @ gain) / noise  # (patterns, d, 3)
+                    offsets = mean @ maps  # (patterns, 3)
+                    for p, j in enumerate(hiding):
+                        rows = groups[j][1]
+                        z = y[rows] @ maps[p] - offsets[p]
+                        new[rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[rows]
                 else:  # many patterns: through the latent space, row by row
-                    proj = (centred * seen3[kind[gap_rows]]) @ (w[:, None] * u)
-                    z = np.einsum("rk,rkj->rj", proj, gain[which.ravel()]) / noise
-                new[gap_rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[gap_rows]
+                    gap_rows = np.flatnonzero(~seen[:, i])
+                    position = np.full(len(kinds), -1)
+                    position[hiding] = np.arange(len(hiding))
+                    proj = ((y[gap_rows] - mean) * seen3[kind[gap_rows]]) @ (w[:, None] * u)
+                    z = np.einsum("rk,rkj->rj", proj, gain[position[kind[gap_rows]]]) / noise
+                    new[gap_rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[gap_rows]
             est = new
         out[:, todo] = est[:, todo]
