@@ -255,7 +255,10 @@ class AdaptiveFiller(BodyPoseFiller):
         bins = distance_bins(check.observed, take.frame_rate)[t, i]
         runs, guide = gap_ids(hidden)[t, i], checked_guide[:, t, i]
         prior_gaps = self.validation_prior_gaps
-        errors_model = fit_error_model(errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration)
+        calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
+        errors_model = fit_error_model(
+            errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration, calibrated
+        )
         if probed is None or errors_model is None:
             return errors_model, model, None
         p, n_gaps = probed[t, i] >= 0, int(gap_ids(~take.observed).max()) + 1

@@ -142,6 +142,7 @@ def fit_error_model(
     n_markers: int,
     prior_gaps: float,
     calibration: str = "geometric",
+    calibrated: np.ndarray | None = None,
 ) -> ErrorModel | None:
     """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
     had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
@@ -150,16 +151,18 @@ def fit_error_model(
     None when there are no validation samples. The guide enters as ``(guide / its bin's
     geometric mean) ** g``, g the within-bin regression slope of log squared error on log
     guide (clipped to [0, 1]). A marker's factor averages its gaps (errors within one gap are
-    one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps."""
+    one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps.
+    ``calibrated`` (s,) marks the samples the calibration is measured on (default: all)."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
     if errors.shape[1] == 0:
         return None
     model = _error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps)
-    sums, counts = _normalised_square_sums(model, errors, bins, markers, guide)
+    c = np.ones(errors.shape[1], dtype=bool) if calibrated is None else calibrated
+    sums, counts = _normalised_square_sums(model, errors[:, c], bins[c], markers[c], guide[:, c])
     model.calibration = _calibration(sums, counts)
     if runs.max() + 1 >= 4 and calibration != "in-sample":
-        crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+        crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps, c)
         model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
     return model
 
@@ -252,14 +255,14 @@ def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
-def _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps) -> np.ndarray:
+def _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps, calibrated) -> np.ndarray:
     """Calibration measured out of sample: the error model of every other validation gap
     normalises the errors of the rest, and the other way round (fitted in sample, the weights
     and marker factors explain their own errors and the std comes out too small)."""
     n_bins = len(_BIN_EDGES_S) + 1
     sums, counts = np.zeros(n_bins), np.zeros(n_bins)
     for parity in (0, 1):
-        fit, test = runs % 2 != parity, runs % 2 == parity
+        fit, test = runs % 2 != parity, (runs % 2 == parity) & calibrated
         if not fit.any() or not test.any():
             continue
         half = _error_statistics(
