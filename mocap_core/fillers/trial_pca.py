@@ -244,10 +244,12 @@ class TrialPCAFiller(BaseEstimator):
         for _ in range(self.n_iterations):
             centroid = est.mean(axis=1)
             y = (est - centroid[:, None]).reshape(n, -1)
-            total, gram = y.sum(axis=0), y.T @ y
             if few:
                 kind_sum = np.stack([y[rows].sum(axis=0) for _, rows in groups])
                 kind_gram = np.stack([y[rows].T @ y[rows] for _, rows in groups]).reshape(len(groups), -1)
+                total, gram = kind_sum.sum(axis=0), kind_gram.sum(axis=0).reshape(d, d)
+            else:
+                total, gram = y.sum(axis=0), y.T @ y
             new = est.copy()
             for i in todo:
                 hiding = np.flatnonzero(~kinds[:, i])  # the patterns that hide marker i
