@@ -27,7 +27,7 @@ every filled sample.
    the validation take's model (``warm_em_iterations``). ``calibration``: how the std is
    scaled, see ``kernels.ensemble``. Gap probes (``gap_probes``, ``kernels.probes``): while a
    marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the
-   validation take (while frames keep more than ``1 - probe_max_missing_share`` of the
+   validation take (while frames keep at least ``1 - probe_max_missing_share`` of the
    markers); the estimators' errors there scale their error variances over that very gap
    (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps).
    Markers the take never shows get an error model of their own, by hiding for the whole

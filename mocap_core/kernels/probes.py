@@ -38,7 +38,7 @@ def gap_probes(
     hidden for validation): (frames, markers) samples to hide, and (frames, markers) the id
     (``gap_ids`` of the missing samples) of the gap each hidden sample stands for, -1
     elsewhere. Gaps shorter than ``min_frames`` and markers never seen get no probe; a probe
-    is only placed while every frame it covers keeps more than ``1 - max_missing_share`` of
+    is only placed while every frame it covers keeps at least ``1 - max_missing_share`` of
     the markers."""
     n_markers = observed.shape[1]
     ids = gap_ids(~observed)
