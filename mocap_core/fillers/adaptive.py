@@ -51,8 +51,9 @@ from mocap_core.fillers.interpolation import SplineInterpolationFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
+from mocap_core.kernels.calibration import fit_error_model
 from mocap_core.kernels.continuity import bridge_factor, correct_borders, short_gap_mask
-from mocap_core.kernels.ensemble import distance_bins, fit_error_model, gap_ids, validation_mask
+from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.precision import fit_gaussian_map
 from mocap_core.kernels.probes import gap_factors, gap_probes, unseen_proxies
