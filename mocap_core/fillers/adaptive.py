@@ -25,7 +25,8 @@ every filled sample.
    from the gap borders, per marker and against each one's per-sample guide, give the
    minimum-variance combination weights and the calibrated std. The take's EM starts from
    the validation take's model (``warm_em_iterations``). ``calibration``: how the std is
-   scaled, see ``kernels.ensemble``. Gap probes (``gap_probes``, ``kernels.probes``): while a
+   scaled, and ``spread_guide``, a per-gap factor from how much the estimators disagree, see
+   ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``): while a
    marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the
    validation take (while frames keep at least ``1 - probe_max_missing_share`` of the
    markers); the estimators' errors there scale their error variances over that very gap
@@ -83,6 +84,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self_validation: bool = True,
         validation_prior_gaps: float = 1.0,
         calibration: str = "geometric",
+        spread_guide: bool = True,
         warm_em_iterations: int = 10,
         error_guides: bool = True,
         prior_estimator: bool = True,
@@ -111,6 +113,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.self_validation = self_validation
         self.validation_prior_gaps = validation_prior_gaps
         self.calibration = calibration
+        self.spread_guide = spread_guide
         self.warm_em_iterations = warm_em_iterations
         self.error_guides = error_guides
         self.prior_estimator = prior_estimator
@@ -227,11 +230,9 @@ class AdaptiveFiller(BodyPoseFiller):
         errors_model, model, factors = self._validated(take, hidden, spread, probed)
         estimates, guide, std, _ = self._estimators(take, spread, model)
         unseen = ~take.observed.any(axis=0)
-        unseen_model = None
+        unseen_model = errors_model
         if unseen.any() and (~unseen).sum() > self.min_observed_markers:
-            unseen_model = self._validated(take, unseen_proxies(take.observed, distance), spread)[0]
-        if unseen_model is None:
-            unseen_model = errors_model
+            unseen_model = self._validated(take, unseen_proxies(take.observed, distance), spread)[0] or errors_model
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         real_gaps = gap_ids(~take.observed)
@@ -240,7 +241,9 @@ class AdaptiveFiller(BodyPoseFiller):
                 continue
             t, i = np.nonzero(~take.observed & part[None, :])
             scale = None if factors is None else factors[:, real_gaps[t, i]]
-            combined, variance = model_.combine(estimates[:, t, i], bins[t, i], i, guide[:, t, i], scale)
+            combined, variance = model_.combine(
+                estimates[:, t, i], bins[t, i], i, guide[:, t, i], scale, real_gaps[t, i]
+            )
             world[t, i] = combined
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
@@ -258,7 +261,7 @@ class AdaptiveFiller(BodyPoseFiller):
         prior_gaps = self.validation_prior_gaps
         calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
         errors_model = fit_error_model(
-            errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration, calibrated
+            errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration, calibrated, self.spread_guide
         )
         if probed is None or errors_model is None:
             return errors_model, model, None

@@ -6,6 +6,11 @@ deviation is the one measured on this take's validation gaps.
    gap judges the rest) where there are four gaps or more, since an error model fitted to the
    very errors it is judged on understates them. ``calibration``: ``geometric`` (the mean of
    the two, the default), ``in-sample`` or ``cross-fitted``.
+2. Spread guide (``fit_spread``): errors come in whole gaps that are off, and there the
+   estimators disagree more than their error model expects. Per gap, the ratio of the
+   estimators' observed spread around the combination to the expected one enters the
+   variance as ``(ratio / its geometric mean) ** g``, g the slope of log mean squared
+   normalised error on log ratio over the validation gaps (clipped to [0, 1]).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import numpy as np
 from mocap_core.kernels.ensemble import _BIN_EDGES_S, ErrorModel, _fill_empty_bins, error_statistics
 
 CALIBRATIONS = ("geometric", "in-sample", "cross-fitted")
+MIN_SPREAD_GAPS = 8  # validation gaps needed to fit the spread guide
 
 
 def fit_error_model(
@@ -27,6 +33,7 @@ def fit_error_model(
     prior_gaps: float,
     calibration: str = "geometric",
     calibrated: np.ndarray | None = None,
+    spread: bool = True,
 ) -> ErrorModel | None:
     """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
     had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
@@ -36,29 +43,68 @@ def fit_error_model(
     geometric mean) ** g``, g the within-bin regression slope of log squared error on log
     guide (clipped to [0, 1]). A marker's factor averages its gaps (errors within one gap are
     one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps.
-    ``calibrated`` (s,) marks the samples the calibration is measured on (default: all)."""
+    ``calibrated`` (s,) marks the samples the calibration is measured on (default: all);
+    ``spread``: fit the spread guide."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
     if errors.shape[1] == 0:
         return None
     model = error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+    halves = []  # (error model of every other validation gap, the samples of the rest)
+    if runs.max() + 1 >= 4:
+        for parity in (0, 1):
+            fit, test = runs % 2 != parity, runs % 2 == parity
+            args = errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps
+            halves.append((error_statistics(*args), test))
+    samples = errors, bins, markers, guide, runs
+    if spread and halves:
+        fit_spread(model, halves, *samples)
     c = np.ones(errors.shape[1], dtype=bool) if calibrated is None else calibrated
-    sums, counts = _normalised_square_sums(model, errors[:, c], bins[c], markers[c], guide[:, c])
-    model.calibration = _calibration(sums, counts)
-    if runs.max() + 1 >= 4 and calibration != "in-sample":
-        crossed = _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps, c)
+    model.calibration = _calibration(*_normalised_square_sums(model, c, *samples))
+    if halves and calibration != "in-sample":
+        crossed = _cross_fitted_calibration(model, halves, c, *samples)
         model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
     return model
 
 
-def _normalised_square_sums(model: ErrorModel, errors, bins, markers, guide) -> tuple[np.ndarray, np.ndarray]:
+def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) -> None:
+    """Set ``model``'s spread exponent and centre from the validation ``errors``, each half's
+    gaps judged by the error model of the other half (fitted in sample, the marker factors
+    absorb a gap's errors); left at 0 and 1 with fewer than ``MIN_SPREAD_GAPS`` usable gaps."""
+    x, y = [], []
+    for half, test in halves:
+        samples = errors[:, test], bins[test], markers[test], guide[:, test]
+        ratio = half.gap_spread(*samples, runs[test])
+        combined, variance = half.combine(*samples)  # errors combine linearly
+        z2 = (combined**2).mean(axis=1) / variance
+        _, index = np.unique(runs[test], return_inverse=True)
+        index = index.ravel()
+        ok = np.isfinite(z2)
+        count = np.bincount(index[ok], minlength=index.max() + 1)
+        mean_z2 = np.bincount(index[ok], weights=z2[ok], minlength=len(count)) / np.maximum(count, 1)
+        gap_ratio = np.full(len(count), np.nan)
+        gap_ratio[index] = ratio
+        use = (count > 0) & np.isfinite(gap_ratio) & (gap_ratio > 0) & (mean_z2 > 0)
+        x.append(np.log(gap_ratio[use]))
+        y.append(np.log(mean_z2[use]))
+    x, y = np.concatenate(x), np.concatenate(y)
+    if len(x) < MIN_SPREAD_GAPS:
+        return
+    dx = x - x.mean()
+    slope = float((dx * (y - y.mean())).sum() / max(float((dx * dx).sum()), 1e-12))
+    model.spread_exponent, model.spread_centre = float(np.clip(slope, 0.0, 1.0)), float(np.exp(x.mean()))
+
+
+def _normalised_square_sums(model: ErrorModel, use, errors, bins, markers, guide, runs):
     """Per bin, the sum of the squared normalised errors of an uncalibrated ``model``'s
-    combination, and their count."""
+    combination at samples ``use``, and their count."""
     n_bins = len(_BIN_EDGES_S) + 1
-    combined, variance = model.combine(errors, bins, markers, guide)  # errors combine linearly
+    samples = errors[:, use], bins[use], markers[use], guide[:, use]
+    combined, variance = model.combine(*samples, gaps=runs[use])  # errors combine linearly
     ok = ~np.isnan(variance)
-    counts = np.bincount(bins[ok], minlength=n_bins)
-    sums = np.bincount(bins[ok], weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
+    b = bins[use][ok]
+    counts = np.bincount(b, minlength=n_bins)
+    sums = np.bincount(b, weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
     return sums, counts
 
 
@@ -69,22 +115,15 @@ def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
-def _cross_fitted_calibration(errors, bins, markers, runs, guide, n_markers, prior_gaps, calibrated) -> np.ndarray:
+def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, *samples) -> np.ndarray:
     """Calibration measured out of sample: the error model of every other validation gap
     normalises the errors of the rest, and the other way round (fitted in sample, the weights
     and marker factors explain their own errors and the std comes out too small)."""
     n_bins = len(_BIN_EDGES_S) + 1
     sums, counts = np.zeros(n_bins), np.zeros(n_bins)
-    for parity in (0, 1):
-        fit, test = runs % 2 != parity, (runs % 2 == parity) & calibrated
-        if not fit.any() or not test.any():
-            continue
-        half = error_statistics(
-            errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps
-        )
-        part_sums, part_counts = _normalised_square_sums(
-            half, errors[:, test], bins[test], markers[test], guide[:, test]
-        )
+    for half, test in halves:
+        half.spread_exponent, half.spread_centre = full.spread_exponent, full.spread_centre
+        part_sums, part_counts = _normalised_square_sums(half, test & calibrated, *samples)
         sums += part_sums
         counts += part_counts
     return _calibration(sums, counts)

@@ -85,6 +85,8 @@ class ErrorModel:
     calibration: np.ndarray  # (bins,) combined variance factor
     exponent: np.ndarray  # (K,) power of the per-sample guide
     guide_centre: np.ndarray  # (K, bins) geometric mean of the guide per bin
+    spread_exponent: float = 0.0  # power of the gap's disagreement ratio (calibration.fit_spread)
+    spread_centre: float = 1.0  # its geometric mean over the validation gaps
 
     def variances(self, bins: np.ndarray, markers: np.ndarray, guide: np.ndarray) -> np.ndarray:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
@@ -94,10 +96,34 @@ class ErrorModel:
         rel = guide / self.guide_centre[:, bins]
         return np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** self.exponent[:, None]
 
-    def combine(self, estimates, bins, markers, guide, scale=None) -> tuple[np.ndarray, np.ndarray]:
+    def combine(self, estimates, bins, markers, guide, scale=None, gaps=None) -> tuple[np.ndarray, np.ndarray]:
         """``estimates`` (K, s, 3), NaN where an estimator has none, and each estimator's
         per-sample guide (K, s) -> (s, 3) combined estimate and (s,) calibrated per-axis
-        variance (NaN where no estimator has one); ``scale`` (K, s) multiplies the variances."""
+        variance (NaN where no estimator has one); ``scale`` (K, s) multiplies the variances;
+        with ``gaps`` (s,), the gap of every sample, the variance is also scaled by the gap's
+        disagreement ratio (see ``gap_spread``) to the power ``spread_exponent``."""
+        available, weight, cov = self._weights(estimates, bins, markers, guide, scale)
+        combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
+        variance = self.calibration[bins] * np.einsum("sk,skl,sl->s", weight, cov, weight)
+        if gaps is not None and self.spread_exponent > 0:
+            ratio = _gap_ratio(estimates, combined, weight, cov, gaps) / self.spread_centre
+            variance *= np.where(np.isfinite(ratio) & (ratio > 0), ratio, 1.0) ** self.spread_exponent
+        none = ~available.any(axis=0)
+        combined[none] = np.nan
+        variance[none] = np.nan
+        return combined, variance
+
+    def gap_spread(self, estimates, bins, markers, guide, gaps) -> np.ndarray:
+        """(s,) for every sample, its gap's disagreement ratio: how far the estimators spread
+        around their combination (weighted mean squared deviation) over how far their error
+        model expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
+        _, weight, cov = self._weights(estimates, bins, markers, guide)
+        combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
+        return _gap_ratio(estimates, combined, weight, cov, gaps)
+
+    def _weights(self, estimates, bins, markers, guide, scale=None):
+        """Which estimators have an estimate (K, s), the minimum-variance weights (s, K) and
+        the error covariance (s, K, K)."""
         k = estimates.shape[0]
         available = ~np.isnan(estimates[..., 0])  # (K, s)
         var = self.variances(bins, markers, guide) * (1.0 if scale is None else scale)
@@ -109,12 +135,21 @@ class ErrorModel:
         weight = inv_one / inv_one.sum(axis=1)[:, None]
         weight = np.maximum(weight, 0.0)  # no extrapolation beyond the estimators: negative weights
         weight /= weight.sum(axis=1)[:, None]  # would amplify a misjudged correlation
-        combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
-        variance = self.calibration[bins] * np.einsum("sk,skl,sl->s", weight, cov, weight)
-        none = ~available.any(axis=0)
-        combined[none] = np.nan
-        variance[none] = np.nan
-        return combined, variance
+        return available, weight, cov
+
+
+def _gap_ratio(estimates, combined, weight, cov, gaps) -> np.ndarray:
+    """(s,) per sample, its gap's observed over expected spread of the estimators."""
+    if len(gaps) == 0:
+        return np.zeros(0)
+    deviation = (np.nan_to_num(estimates - combined[None]) ** 2).mean(axis=2)  # (K, s)
+    observed = (weight.T * deviation).sum(axis=0)
+    expected = (weight * cov.diagonal(axis1=1, axis2=2)).sum(axis=1) - np.einsum("sk,skl,sl->s", weight, cov, weight)
+    _, index = np.unique(gaps, return_inverse=True)
+    index = index.ravel()
+    obs_sum, exp_sum = np.bincount(index, weights=observed), np.bincount(index, weights=expected)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(exp_sum > 1e-12 * max(float(exp_sum.max()), 1e-300), obs_sum / exp_sum, np.nan)[index]
 
 
 def _fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
