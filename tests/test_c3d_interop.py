@@ -84,6 +84,7 @@ def test_written_c3d_opens_in_py_c3d_and_ezc3d_alike(source, tmp_path):
         np.testing.assert_allclose(np.asarray(after["data"]["analogs"])[0], analog, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.skipif(not ZOO.is_dir(), reason="../shared/data/c3d_zoo is not present")
 def test_some_written_files_carry_analog_channels():
     with_analogs = [p for p in FILES if np.asarray(ezc3d.c3d(str(p))["data"]["analogs"]).shape[1]]
     assert len(with_analogs) >= 5

@@ -217,14 +217,13 @@ class AdaptiveFiller(BodyPoseFiller):
                 rigid = estimates[members.index("rigid")]
                 world = np.where(np.isnan(rigid), world, rigid)
             return world, std
-        # Self-validation: hide more samples in gaps like the take's own, measure every
-        # estimator there, combine by the measured errors. The validation take's pose model never
-        # sees the samples it is scored on; the take's own EM starts from it.
+        # Self-validation: hide samples in gaps like the take's own (and probes of its gaps),
+        # measure every estimator there, combine by the measured errors; the take's EM starts
+        # from the validation take's model, which never sees the samples it is scored on.
         hidden, probed = validation_mask(take.observed), None
         distance = self._mean_pose_distances(take.n_markers)
         if self.gap_probes:
-            min_frames = int(self.short_gap_s * take.frame_rate) + 1
-            share = self.probe_max_missing_share
+            min_frames, share = int(self.short_gap_s * take.frame_rate) + 1, self.probe_max_missing_share
             probes, probed = gap_probes(take.observed, take.observed & ~hidden, distance, min_frames, share)
             hidden = hidden | probes
         errors_model, model, factors = self._validated(take, hidden, spread, probed)
