@@ -3,13 +3,8 @@ import numpy as np
 from mocap_core.evaluation.protocol import single_gaps, window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.kernels.ensemble import gap_ids, validation_mask
-from mocap_core.kernels.probes import gap_probes, unseen_proxies
+from mocap_core.kernels.probes import gap_probes, mean_pose_distances, unseen_proxies
 from mocap_core.take import gap_runs
-
-
-def _mean_pose_distances(model, n_markers):
-    mean = model.body_space_.pose_prior.mean.reshape(n_markers, 3)
-    return np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
 
 
 def test_each_gap_is_probed_by_its_nearest_marker_seen_throughout(liu_model_small, sample_takes):
@@ -18,7 +13,7 @@ def test_each_gap_is_probed_by_its_nearest_marker_seen_throughout(liu_model_smal
     removed[400:405, 0] = take.observed[400:405, 0]  # a 5-frame gap: spline's, not probed
     observed = take.observed & ~removed
     available = observed & ~validation_mask(observed)
-    distance = _mean_pose_distances(liu_model_small, take.n_markers)
+    distance = mean_pose_distances(liu_model_small.body_space_.pose_prior.mean)
     hidden, probed = gap_probes(observed, available, distance, min_frames=13, max_missing_share=0.5)
     assert not (hidden & ~available).any() and np.array_equal(hidden, probed >= 0)
     ids = gap_ids(~observed)
@@ -42,7 +37,7 @@ def test_each_gap_is_probed_by_its_nearest_marker_seen_throughout(liu_model_smal
 
 def test_probes_leave_every_frame_enough_markers(liu_model_small, sample_takes):
     take = sample_takes["02_05.c3d"]
-    distance = _mean_pose_distances(liu_model_small, take.n_markers)
+    distance = mean_pose_distances(liu_model_small.body_space_.pose_prior.mean)
     for n_missing, expect_probes in ((5, True), (20, False)):
         removed = window_gaps(take.n_frames, take.n_markers, n_missing, 120, 0) & take.observed
         observed = take.observed & ~removed
@@ -55,7 +50,7 @@ def test_probes_leave_every_frame_enough_markers(liu_model_small, sample_takes):
 
 def test_a_never_seen_marker_is_stood_for_by_its_nearest_seen_one(liu_model_small, sample_takes):
     take = sample_takes["02_05.c3d"]
-    distance = _mean_pose_distances(liu_model_small, take.n_markers)
+    distance = mean_pose_distances(liu_model_small.body_space_.pose_prior.mean)
     observed = take.observed.copy()
     observed[:, 7] = False
     hidden = unseen_proxies(observed, distance)

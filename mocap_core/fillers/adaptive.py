@@ -57,7 +57,7 @@ from mocap_core.kernels.continuity import bridge_factor, correct_borders, short_
 from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.precision import fit_gaussian_map
-from mocap_core.kernels.probes import gap_factors, gap_probes, unseen_proxies
+from mocap_core.kernels.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
 from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
@@ -221,12 +221,13 @@ class AdaptiveFiller(BodyPoseFiller):
         # measure every estimator there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
         hidden, probed = validation_mask(take.observed), None
-        distance = self._mean_pose_distances(take.n_markers)
+        distance = mean_pose_distances(self.body_space_.pose_prior.mean)
         if self.gap_probes:
             min_frames, share = int(self.short_gap_s * take.frame_rate) + 1, self.probe_max_missing_share
             probes, probed = gap_probes(take.observed, take.observed & ~hidden, distance, min_frames, share)
             hidden = hidden | probes
-        errors_model, model, factors = self._validated(take, hidden, spread, probed)
+        real_gaps = gap_ids(~take.observed)
+        errors_model, model, factors = self._validated(take, hidden, spread, probed, int(real_gaps.max()) + 1)
         estimates, guide, std, _ = self._estimators(take, spread, model)
         unseen = ~take.observed.any(axis=0)
         unseen_model = errors_model
@@ -234,7 +235,6 @@ class AdaptiveFiller(BodyPoseFiller):
             unseen_model = self._validated(take, unseen_proxies(take.observed, distance), spread)[0] or errors_model
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
-        real_gaps = gap_ids(~take.observed)
         for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
             if model_ is None:
                 continue
@@ -247,10 +247,10 @@ class AdaptiveFiller(BodyPoseFiller):
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
-    def _validated(self, take: Take, hidden: np.ndarray, spread, probed=None):
+    def _validated(self, take: Take, hidden: np.ndarray, spread, probed=None, n_gaps: int = 0):
         """The estimators' error model measured on ``hidden`` observed samples of ``take``
         (None without any), the pose model fitted to the take without them, and, with
-        ``probed`` (see ``kernels.probes.gap_probes``), the factors of every real gap."""
+        ``probed`` (see ``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real gaps."""
         check = take.with_missing(hidden)
         checked, checked_guide, _, model = self._estimators(check, spread)
         t, i = np.nonzero(hidden)
@@ -264,13 +264,9 @@ class AdaptiveFiller(BodyPoseFiller):
         )
         if probed is None or errors_model is None:
             return errors_model, model, None
-        p, n_gaps = probed[t, i] >= 0, int(gap_ids(~take.observed).max()) + 1
+        p = probed[t, i] >= 0
         args = errors[:, p], bins[p], i[p], guide[:, p], probed[t, i][p], n_gaps, self.probe_prior_gaps
         return errors_model, model, gap_factors(errors_model, *args)
-
-    def _mean_pose_distances(self, n_markers: int) -> np.ndarray:
-        mean = self.body_space_.pose_prior.mean.reshape(n_markers, 3)
-        return np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
 
     def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""

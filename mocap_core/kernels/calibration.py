@@ -74,8 +74,7 @@ def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) ->
     x, y = [], []
     for half, test in halves:
         samples = errors[:, test], bins[test], markers[test], guide[:, test]
-        ratio = half.gap_spread(*samples, runs[test])
-        combined, variance = half.combine(*samples)  # errors combine linearly
+        combined, variance, ratio = half.combine_with_spread(*samples, gaps=runs[test])  # errors combine linearly
         z2 = (combined**2).mean(axis=1) / variance
         _, index = np.unique(runs[test], return_inverse=True)
         index = index.ravel()

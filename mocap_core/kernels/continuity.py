@@ -31,13 +31,20 @@ def border_distances(observed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return frames - last, following - frames
 
 
+def pinned_distance(observed: np.ndarray) -> np.ndarray:
+    """(frames, markers) h = since * until / (since + until) frames from the gap borders (the
+    distance to the one border at a take's end; inf where a marker is never observed; 0 where
+    observed): the variance of a residual pinned at both borders grows like h."""
+    since, until = border_distances(observed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h = np.where(np.isinf(since) | np.isinf(until), np.minimum(since, until), since * until / (since + until))
+    return np.where(observed, 0.0, h)
+
+
 def bridge_factor(observed: np.ndarray, time_constant_frames: float) -> np.ndarray:
     """Share of the model's variance left after border continuity: a residual that drifts
     like a random walk with ``time_constant_frames``, pinned at the observed borders."""
-    since, until = border_distances(observed)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        pinned = np.where(np.isinf(since) | np.isinf(until), np.minimum(since, until), since * until / (since + until))
-    return np.where(observed, 0.0, np.clip(pinned / time_constant_frames, 0.0, 1.0))
+    return np.clip(pinned_distance(observed) / time_constant_frames, 0.0, 1.0)
 
 
 def interpolate_residuals(residual: np.ndarray, border: np.ndarray, missing: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.kernels.continuity import pinned_distance
 from mocap_core.take import gap_runs
 
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
@@ -57,19 +58,6 @@ def validation_mask(observed: np.ndarray) -> np.ndarray:
             if number % 2 == 0:
                 keep[start:stop, marker] = True
     return keep & observed
-
-
-def pinned_distance(observed: np.ndarray) -> np.ndarray:
-    """(frames, markers) h = since * until / (since + until) frames from the gap borders (the
-    distance to the one border at a take's end; inf where a marker is never observed)."""
-    n = observed.shape[0]
-    frames = np.arange(n, dtype=np.float64)[:, None]
-    since = frames - np.maximum.accumulate(np.where(observed, frames, -np.inf), axis=0)
-    until = np.minimum.accumulate(np.where(observed, frames, np.inf)[::-1], axis=0)[::-1] - frames
-    with np.errstate(invalid="ignore", divide="ignore"):
-        two_sided = since * until / (since + until)
-    h = np.where(np.isinf(since) | np.isinf(until), np.minimum(since, until), two_sided)
-    return np.where(observed, 0.0, h)
 
 
 def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:
@@ -101,25 +89,28 @@ class ErrorModel:
         per-sample guide (K, s) -> (s, 3) combined estimate and (s,) calibrated per-axis
         variance (NaN where no estimator has one); ``scale`` (K, s) multiplies the variances;
         with ``gaps`` (s,), the gap of every sample, the variance is also scaled by the gap's
-        disagreement ratio (see ``gap_spread``) to the power ``spread_exponent``."""
+        disagreement ratio to the power ``spread_exponent``."""
+        combined, variance, ratio = self.combine_with_spread(
+            estimates, bins, markers, guide, scale, gaps if self.spread_exponent > 0 else None
+        )
+        if ratio is not None:
+            ratio = ratio / self.spread_centre
+            variance *= np.where(np.isfinite(ratio) & (ratio > 0), ratio, 1.0) ** self.spread_exponent
+        return combined, variance
+
+    def combine_with_spread(self, estimates, bins, markers, guide, scale=None, gaps=None):
+        """``combine`` without the spread guide, and (s,) for every sample its gap's
+        disagreement ratio (None without ``gaps``): how far the estimators spread around
+        their combination (weighted mean squared deviation) over how far their error model
+        expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
         available, weight, cov = self._weights(estimates, bins, markers, guide, scale)
         combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
         variance = self.calibration[bins] * np.einsum("sk,skl,sl->s", weight, cov, weight)
-        if gaps is not None and self.spread_exponent > 0:
-            ratio = _gap_ratio(estimates, combined, weight, cov, gaps) / self.spread_centre
-            variance *= np.where(np.isfinite(ratio) & (ratio > 0), ratio, 1.0) ** self.spread_exponent
+        ratio = None if gaps is None else _gap_ratio(estimates, combined, weight, cov, gaps)
         none = ~available.any(axis=0)
         combined[none] = np.nan
         variance[none] = np.nan
-        return combined, variance
-
-    def gap_spread(self, estimates, bins, markers, guide, gaps) -> np.ndarray:
-        """(s,) for every sample, its gap's disagreement ratio: how far the estimators spread
-        around their combination (weighted mean squared deviation) over how far their error
-        model expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
-        _, weight, cov = self._weights(estimates, bins, markers, guide)
-        combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
-        return _gap_ratio(estimates, combined, weight, cov, gaps)
+        return combined, variance, ratio
 
     def _weights(self, estimates, bins, markers, guide, scale=None):
         """Which estimators have an estimate (K, s), the minimum-variance weights (s, K) and

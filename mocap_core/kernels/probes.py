@@ -21,6 +21,12 @@ from mocap_core.kernels.ensemble import ErrorModel, gap_ids
 from mocap_core.take import gap_runs
 
 
+def mean_pose_distances(mean_pose: np.ndarray) -> np.ndarray:
+    """(m, m) distances between the markers of a mean pose (3m,): who stands for whom."""
+    mean = mean_pose.reshape(-1, 3)
+    return np.linalg.norm(mean[:, None] - mean[None, :], axis=2)
+
+
 def unseen_proxies(observed: np.ndarray, distance: np.ndarray) -> np.ndarray:
     """(frames, markers) the samples of the seen marker nearest to each never-seen one."""
     unseen = ~observed.any(axis=0)
