@@ -248,17 +248,18 @@ class TrialPCAFiller(BaseEstimator):
                 kind_sum = np.stack([y[rows].sum(axis=0) for _, rows in groups])
                 kind_gram = np.stack([y[rows].T @ y[rows] for _, rows in groups]).reshape(len(groups), -1)
                 total, gram = kind_sum.sum(axis=0), kind_gram.sum(axis=0).reshape(d, d)
+                hides = (~kinds[:, todo]).T.astype(float)  # (todo, patterns): one product for all markers
+                gap_sums, gap_grams = hides @ kind_sum, hides @ kind_gram
             else:
                 total, gram = y.sum(axis=0), y.T @ y
             new = est.copy()
-            for i in todo:
+            for at, i in enumerate(todo):
                 hiding = np.flatnonzero(~kinds[:, i])  # the patterns that hide marker i
                 count = n - n_missing[i]
                 if count < 2:
                     continue
                 if few:  # sums over the patterns that hide marker i
-                    weights = (~kinds[:, i]).astype(float)
-                    gap_sum, gap_gram = weights @ kind_sum, (weights @ kind_gram).reshape(d, d)
+                    gap_sum, gap_gram = gap_sums[at], gap_grams[at].reshape(d, d)
                 else:
                     y_gap = y[~seen[:, i]]
                     gap_sum, gap_gram = y_gap.sum(axis=0), y_gap.T @ y_gap

@@ -9,6 +9,8 @@ For x ~ N(mu, C) with precision P = C^-1, the missing block given the observed o
 so each missing pattern costs one solve of its *missing* block (3 x missing markers, 15-60
 coordinates) after one inversion of C per EM iteration, instead of a solve of its observed
 block (about 100 coordinates): the cost of a pattern falls with the cube of that ratio.
+Patterns with as many missing coordinates are solved as one stacked batch, so that an EM
+iteration costs a few array operations per batch rather than a dozen per pattern.
 """
 
 from __future__ import annotations
@@ -24,15 +26,59 @@ def _precision(covariance: np.ndarray) -> np.ndarray:
     return 0.5 * (p + p.T)
 
 
-def _regression(precision: np.ndarray, observed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(missing, observed) index arrays and, for x_m = mu_m + gain^T (x_o - mu_o), the gain^T
-    (m, o) and the conditional covariance (m, m)."""
-    m_idx = np.flatnonzero(~observed)
-    o_idx = np.flatnonzero(observed)
-    cond = np.linalg.inv(precision[np.ix_(m_idx, m_idx)])
-    cond = 0.5 * (cond + cond.T)
-    gain_t = -cond @ precision[np.ix_(m_idx, o_idx)]
-    return m_idx, o_idx, gain_t, cond
+# patterns solved together, sharing one stack of (observed x observed) scatters: caps memory
+BATCH_PATTERNS = 64
+
+
+def _batches(stats: list, d: int) -> list[dict]:
+    """Patterns with as many missing coordinates stacked into batches of index arrays and
+    sufficient statistics, with the flat positions their blocks add into (d, d)."""
+    by_size: dict[int, list] = {}
+    for item in stats:
+        by_size.setdefault(int((~item[0]).sum()), []).append(item)
+    batches = []
+    for same in by_size.values():
+        for at in range(0, len(same), BATCH_PATTERNS):
+            part = same[at : at + BATCH_PATTERNS]
+            m_idx = np.stack([np.flatnonzero(~observed) for observed, *_ in part])
+            o_idx = np.stack([np.flatnonzero(observed) for observed, *_ in part])
+            to_mo = m_idx[:, :, None] * d + o_idx[:, None, :]
+            to_om = o_idx[:, :, None] * d + m_idx[:, None, :]
+            to_mm = m_idx[:, :, None] * d + m_idx[:, None, :]
+            batches.append(
+                {
+                    "m": m_idx,
+                    "o": o_idx,
+                    "count": np.array([c for _, c, _, _ in part], dtype=float),
+                    "s_o": np.stack([s for _, _, s, _ in part]),
+                    "s_oo": np.stack([ss for *_, ss in part]),
+                    "flat": np.concatenate([to_mo.ravel(), to_om.ravel(), to_mm.ravel()]),
+                }
+            )
+    return batches
+
+
+def _expected_moments(batch: dict, mu: np.ndarray, precision: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """The batch's expected sums (d,) and second moments (d, d) of its missing coordinates
+    (with their cross terms) under the current model, added over its patterns."""
+    m_idx, o_idx, count = batch["m"], batch["o"], batch["count"]
+    cond = np.linalg.inv(precision[m_idx[:, :, None], m_idx[:, None, :]])
+    cond = 0.5 * (cond + cond.transpose(0, 2, 1))
+    gain_t = -cond @ precision[m_idx[:, :, None], o_idx[:, None, :]]  # (p, m, o)
+    offset = mu[m_idx] - np.einsum("pmo,po->pm", gain_t, mu[o_idx])
+    g_s = np.einsum("pmo,po->pm", gain_t, batch["s_o"])
+    s_oo_gain = batch["s_oo"] @ gain_t.transpose(0, 2, 1)  # (p, o, m)
+    cross = s_oo_gain + batch["s_o"][:, :, None] * offset[:, None, :]
+    block_mm = (
+        gain_t @ s_oo_gain
+        + g_s[:, :, None] * offset[:, None, :]
+        + offset[:, :, None] * g_s[:, None, :]
+        + count[:, None, None] * (offset[:, :, None] * offset[:, None, :] + cond)
+    )
+    total = np.bincount(m_idx.ravel(), (g_s + count[:, None] * offset).ravel(), minlength=d)
+    values = np.concatenate([cross.transpose(0, 2, 1).ravel(), cross.ravel(), block_mm.ravel()])
+    second = np.bincount(batch["flat"], values, minlength=d * d).reshape(d, d)
+    return total, second
 
 
 def fit_gaussian_map(
@@ -64,31 +110,20 @@ def fit_gaussian_map(
         if not observed.all():
             stats.append((observed, len(rows), s_o, s_oo))
     model = prior if start is None else start
+    unseen = [count for observed, count, _, _ in stats if not observed.any()]
+    batches = _batches([item for item in stats if item[0].any()], d)
     for _ in range(n_iterations):
         mu, cov = model.mean, model.covariance
         precision = _precision(cov)
         total = base_total.copy()
         second = base_second.copy()
-        for observed, count, s_o, s_oo in stats:
-            if not observed.any():
-                total += count * mu
-                second += count * (np.outer(mu, mu) + cov)
-                continue
-            m_idx, o_idx, gain_t, cond = _regression(precision, observed)
-            offset = mu[m_idx] - gain_t @ mu[o_idx]
-            g_s = gain_t @ s_o
-            s_oo_gain = s_oo @ gain_t.T  # (o, m)
-            cross = s_oo_gain + np.outer(s_o, offset)
-            block_mm = (
-                gain_t @ s_oo_gain
-                + np.outer(g_s, offset)
-                + np.outer(offset, g_s)
-                + count * (np.outer(offset, offset) + cond)
-            )
-            total[m_idx] += g_s + count * offset
-            second[np.ix_(o_idx, m_idx)] += cross
-            second[np.ix_(m_idx, o_idx)] += cross.T
-            second[np.ix_(m_idx, m_idx)] += block_mm
+        for count in unseen:  # frames with nothing observed: the model's own moments
+            total += count * mu
+            second += count * (np.outer(mu, mu) + cov)
+        for batch in batches:
+            batch_total, batch_second = _expected_moments(batch, mu, precision, d)
+            total += batch_total
+            second += batch_second
         mean = (total + mean_prior_frames * prior.mean) / (n + mean_prior_frames)
         scatter = second - np.outer(mean, total) - np.outer(total, mean) + n * np.outer(mean, mean)
         covariance = (scatter + prior_frames * prior.covariance) / (n + prior_frames)
