@@ -241,6 +241,7 @@ class TrialPCAFiller(BaseEstimator):
         few = len(kinds) <= min(KIND_GRAM_BYTES // (8 * d * d), n // 16)
         seen3 = np.repeat(kinds, 3, axis=1).astype(float)  # (patterns, columns)
         n_missing = (~seen).sum(axis=0)
+        hides = (~kinds[:, todo]).T.astype(float)  # (todo, patterns): which patterns hide each marker
         for _ in range(self.n_iterations):
             centroid = est.mean(axis=1)
             y = (est - centroid[:, None]).reshape(n, -1)
@@ -248,8 +249,7 @@ class TrialPCAFiller(BaseEstimator):
                 kind_sum = np.stack([y[rows].sum(axis=0) for _, rows in groups])
                 kind_gram = np.stack([y[rows].T @ y[rows] for _, rows in groups]).reshape(len(groups), -1)
                 total, gram = kind_sum.sum(axis=0), kind_gram.sum(axis=0).reshape(d, d)
-                hides = (~kinds[:, todo]).T.astype(float)  # (todo, patterns): one product for all markers
-                gap_sums, gap_grams = hides @ kind_sum, hides @ kind_gram
+                gap_sums, gap_grams = hides @ kind_sum, hides @ kind_gram  # one product for all markers
             else:
                 total, gram = y.sum(axis=0), y.T @ y
             new = est.copy()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_core.kernels.ensemble import _BIN_EDGES_S, ErrorModel, _fill_empty_bins, error_statistics
+from mocap_core.kernels.ensemble import N_BINS, ErrorModel, error_statistics, fill_empty_bins
 
 CALIBRATIONS = ("geometric", "in-sample", "cross-fitted")
 MIN_SPREAD_GAPS = 8  # validation gaps needed to fit the spread guide
@@ -97,7 +97,7 @@ def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) ->
 def _normalised_square_sums(model: ErrorModel, use, errors, bins, markers, guide, runs):
     """Per bin, the sum of the squared normalised errors of an uncalibrated ``model``'s
     combination at samples ``use``, and their count."""
-    n_bins = len(_BIN_EDGES_S) + 1
+    n_bins = N_BINS
     samples = errors[:, use], bins[use], markers[use], guide[:, use]
     combined, variance = model.combine(*samples, gaps=runs[use])  # errors combine linearly
     ok = ~np.isnan(variance)
@@ -111,14 +111,14 @@ def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """(bins,) mean squared normalised error per bin (empty bins from their neighbours)."""
     if not counts.sum():
         return np.ones(len(counts))
-    return np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
+    return np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
 def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, *samples) -> np.ndarray:
     """Calibration measured out of sample: the error model of every other validation gap
     normalises the errors of the rest, and the other way round (fitted in sample, the weights
     and marker factors explain their own errors and the std comes out too small)."""
-    n_bins = len(_BIN_EDGES_S) + 1
+    n_bins = N_BINS
     sums, counts = np.zeros(n_bins), np.zeros(n_bins)
     for half, test in halves:
         half.spread_exponent, half.spread_centre = full.spread_exponent, full.spread_centre

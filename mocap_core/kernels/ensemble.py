@@ -35,6 +35,7 @@ from mocap_core.kernels.continuity import pinned_distance
 from mocap_core.take import gap_runs
 
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
+N_BINS = len(_BIN_EDGES_S) + 1  # distance bins of the error model
 
 
 def gap_ids(mask: np.ndarray) -> np.ndarray:
@@ -61,7 +62,7 @@ def validation_mask(observed: np.ndarray) -> np.ndarray:
 
 
 def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:
-    """(frames, markers) bin of h on a log scale (len(_BIN_EDGES_S) + 1 bins)."""
+    """(frames, markers) bin of h on a log scale (N_BINS bins)."""
     return np.searchsorted(_BIN_EDGES_S * frame_rate, pinned_distance(observed))
 
 
@@ -143,7 +144,7 @@ def _gap_ratio(estimates, combined, weight, cov, gaps) -> np.ndarray:
         return np.where(exp_sum > 1e-12 * max(float(exp_sum.max()), 1e-300), obs_sum / exp_sum, np.nan)[index]
 
 
-def _fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+def fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
     """Bins without samples take the nearest lower populated bin (else the nearest higher)."""
     out = values.copy()
     populated = np.flatnonzero(counts > 0)
@@ -157,7 +158,7 @@ def _fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
 def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) -> ErrorModel:
     """The error model of ``calibration.fit_error_model`` before calibration (calibration 1)."""
     k = errors.shape[0]
-    n_bins = len(_BIN_EDGES_S) + 1
+    n_bins = N_BINS
     sq = (errors**2).mean(axis=2)  # per-axis squared error (K, s)
     bin_mse = np.ones((k, n_bins))
     factor = np.ones((k, n_markers))
@@ -182,11 +183,11 @@ def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) 
             e_mean = np.bincount(b_u, weights=log_e, minlength=n_bins) / n_u
             dq, de = log_q - q_mean[b_u], log_e - e_mean[b_u]
             exponent[e] = float(np.clip((dq * de).sum() / max(float((dq * dq).sum()), 1e-12), 0.0, 1.0))
-            centre[e] = np.exp(_fill_empty_bins(q_mean, np.bincount(b_u, minlength=n_bins)))
+            centre[e] = np.exp(fill_empty_bins(q_mean, np.bincount(b_u, minlength=n_bins)))
         partial = ErrorModel(bin_mse, factor, np.zeros((n_bins, k, k)), np.ones(n_bins), exponent, centre)
         adjusted = sq[e, ok] / partial._adjust(bins[ok], guide[:, ok])[e]
         sums = np.bincount(bins[ok], weights=adjusted, minlength=n_bins)
-        bin_mse[e] = np.maximum(_fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-6)
+        bin_mse[e] = np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-6)
         ratio = adjusted / bin_mse[e, bins[ok]]
         r_count = np.bincount(runs[ok], minlength=n_runs)
         r_mean = np.bincount(runs[ok], weights=ratio, minlength=n_runs) / np.maximum(r_count, 1)

@@ -39,22 +39,15 @@ def _batches(stats: list, d: int) -> list[dict]:
     batches = []
     for same in by_size.values():
         for at in range(0, len(same), BATCH_PATTERNS):
-            part = same[at : at + BATCH_PATTERNS]
-            m_idx = np.stack([np.flatnonzero(~observed) for observed, *_ in part])
-            o_idx = np.stack([np.flatnonzero(observed) for observed, *_ in part])
+            observed, counts, sums, scatters = zip(*same[at : at + BATCH_PATTERNS], strict=True)
+            m_idx = np.stack([np.flatnonzero(~o) for o in observed])
+            o_idx = np.stack([np.flatnonzero(o) for o in observed])
             to_mo = m_idx[:, :, None] * d + o_idx[:, None, :]
             to_om = o_idx[:, :, None] * d + m_idx[:, None, :]
             to_mm = m_idx[:, :, None] * d + m_idx[:, None, :]
-            batches.append(
-                {
-                    "m": m_idx,
-                    "o": o_idx,
-                    "count": np.array([c for _, c, _, _ in part], dtype=float),
-                    "s_o": np.stack([s for _, _, s, _ in part]),
-                    "s_oo": np.stack([ss for *_, ss in part]),
-                    "flat": np.concatenate([to_mo.ravel(), to_om.ravel(), to_mm.ravel()]),
-                }
-            )
+            flat = np.concatenate([to_mo.ravel(), to_om.ravel(), to_mm.ravel()])
+            batch = {"m": m_idx, "o": o_idx, "count": np.array(counts, dtype=float), "flat": flat}
+            batches.append(batch | {"s_o": np.stack(sums), "s_oo": np.stack(scatters)})
     return batches
 
 
@@ -110,14 +103,14 @@ def fit_gaussian_map(
         if not observed.all():
             stats.append((observed, len(rows), s_o, s_oo))
     model = prior if start is None else start
-    unseen = [count for observed, count, _, _ in stats if not observed.any()]
+    nothing_seen = [count for observed, count, _, _ in stats if not observed.any()]
     batches = _batches([item for item in stats if item[0].any()], d)
     for _ in range(n_iterations):
         mu, cov = model.mean, model.covariance
         precision = _precision(cov)
         total = base_total.copy()
         second = base_second.copy()
-        for count in unseen:  # frames with nothing observed: the model's own moments
+        for count in nothing_seen:  # frames with nothing observed: the model's own moments
             total += count * mu
             second += count * (np.outer(mu, mu) + cov)
         for batch in batches:
