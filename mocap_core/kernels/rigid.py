@@ -84,8 +84,11 @@ def nearest_rotation(m: np.ndarray, n_iterations: int = 6) -> tuple[np.ndarray, 
 
 def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched: the rigid motion taking ``src`` (s, k, 3) to ``dst`` (s, k, 3) with weights
-    (s, k), applied to ``point`` (s, 3). Returns the moved points, which had >= 3 donors, and
-    the weighted mean squared residual of the donors (how far from rigid they moved)."""
+    (s, k), applied to ``point`` (s, 3). Returns the moved points, which had >= 3 donors, the
+    weighted mean squared residual of the donors (how far from rigid they moved), and the
+    lever-arm dilution ``1 + |point - centroid|^2 / (weighted donor spread)^2``: a rotation
+    error from a residual grows with the point's distance over the donors' spread (one
+    heavy donor and a few light ones fit themselves well but pin the rotation poorly)."""
     total = weight.sum(axis=1)
     ok = ((weight > 0).sum(axis=1) >= 3) & (total > 0)
     w = weight / np.where(total > 0, total, 1.0)[:, None]
@@ -103,7 +106,10 @@ def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarr
         rot[hard] = np.matmul(vt.transpose(0, 2, 1), u.transpose(0, 2, 1))  # R = V U^T
     moved = np.einsum("sij,sj->si", rot, point - c_src) + c_dst
     residual = np.einsum("sk,skc->s", w, (np.matmul(a, rot.transpose(0, 2, 1)) - b) ** 2)
-    return moved, ok & np.isfinite(moved).all(axis=1), residual
+    spread = np.einsum("sk,skc->s", w, a * a)
+    lever = ((point - c_src) ** 2).sum(axis=1)
+    dilution = 1.0 + lever / np.maximum(spread, 1e-9)
+    return moved, ok & np.isfinite(moved).all(axis=1), residual, dilution
 
 
 def rigid_bridge(
@@ -115,8 +121,8 @@ def rigid_bridge(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(frames, markers, 3) rigid-body estimate of every missing sample (NaN elsewhere and
     where no estimate can be made), and (frames, markers) the donors' mean squared residual
-    from rigid motion plus ``noise_mm``^2 (a per-sample guide to the estimate's error
-    variance). ``positions`` has NaN where missing; ``spread`` is
+    from rigid motion plus ``noise_mm``^2, times the lever-arm dilution (a per-sample guide to
+    the estimate's error variance). ``positions`` has NaN where missing; ``spread`` is
     ``distance_spread`` of the take (computed here if not given). With ``step`` > 1 the fit is
     made at every ``step``-th frame of each gap and at its last frame, and interpolated
     linearly in between (the motion of a segment is smooth over a few frames)."""
@@ -139,8 +145,9 @@ def rigid_bridge(
     offset = t - start
     fitted = (offset % max(step, 1) == 0) | (t == end)
     tf, jf = t[fitted], i[fitted]
-    out[tf, jf], quality[tf, jf] = _bridge_samples(positions, observed, tf, jf, last, following, donors, donor_w)
-    quality[tf, jf] += noise_mm**2
+    out[tf, jf], quality[tf, jf] = _bridge_samples(
+        positions, observed, tf, jf, last, following, donors, donor_w, noise_mm**2
+    )
     if step > 1:
         rest = ~fitted
         tr, jr = t[rest], i[rest]
@@ -156,9 +163,9 @@ def rigid_bridge(
     return out, quality
 
 
-def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w) -> tuple[np.ndarray, np.ndarray]:
+def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w, noise2):
     """(s, 3) two-border rigid estimates of the missing samples (t, i) and (s,) the blended
-    donor residuals."""
+    guides: (donor residual + ``noise2``) x lever-arm dilution."""
     d = donors[i]  # (s, k)
     filled = np.nan_to_num(positions)
     estimates, valid, residuals = [], [], []
@@ -166,10 +173,12 @@ def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w)
         has = border >= 0
         r = np.where(has, border, 0)
         w = donor_w[i] * observed[t[:, None], d] * observed[r[:, None], d] * has[:, None]
-        moved, ok, residual = weighted_kabsch_apply(filled[r[:, None], d], filled[t[:, None], d], w, filled[r, i])
+        moved, ok, residual, dilution = weighted_kabsch_apply(
+            filled[r[:, None], d], filled[t[:, None], d], w, filled[r, i]
+        )
         estimates.append(moved)
         valid.append(ok & has)
-        residuals.append(np.nan_to_num(residual))
+        residuals.append(np.nan_to_num((residual + noise2) * dilution))
     (e_before, e_after), (v_before, v_after) = estimates, valid
     b, a = last[t, i].astype(float), following[t, i].astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
