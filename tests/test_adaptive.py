@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.stats import spearmanr
 
 from mocap_core import CMU41, SplineInterpolationFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
@@ -71,6 +72,21 @@ def test_rigid_bridging_restores_a_head_marker_within_a_few_mm(liu_model, held_o
     ours = rmse(AdaptiveFiller(prior_model=liu_model).fill(gapped).take.positions)
     assert rigid < 5.0 and rigid < 0.5 * gaussian, (rigid, gaussian)
     assert ours < 0.5 * gaussian, (ours, gaussian)
+
+
+def test_rigid_guide_ranks_the_rigid_errors(held_out):
+    """The rigid member's guide (donor residual times lever-arm dilution) must order its
+    errors: over the protocol's gaps, the rank correlation of guide and squared error (0.58
+    on this take before the dilution, 0.68 with it)."""
+    ranks = []
+    for n_missing in (5, 10, 20):
+        gapped, removed = _gapped(held_out, n_missing)
+        estimate, guide = rigid_bridge(gapped.positions)
+        t, i = np.nonzero(removed)
+        squared = ((estimate[t, i] - held_out.positions[t, i]) ** 2).mean(axis=1)
+        ok = np.isfinite(squared) & np.isfinite(guide[t, i])
+        ranks.append(spearmanr(squared[ok], guide[t, i][ok]).statistic)
+    assert np.mean(ranks) > 0.63, ranks
 
 
 def test_nearest_rotation_matches_the_svd_solution():
