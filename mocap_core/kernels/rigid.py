@@ -82,7 +82,7 @@ def nearest_rotation(m: np.ndarray, n_iterations: int = 6) -> tuple[np.ndarray, 
     return x.transpose(2, 0, 1), ~bad & converged
 
 
-def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def weighted_kabsch_apply(src, dst, weight, point) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Batched: the rigid motion taking ``src`` (s, k, 3) to ``dst`` (s, k, 3) with weights
     (s, k), applied to ``point`` (s, 3). Returns the moved points, which had >= 3 donors, the
     weighted mean squared residual of the donors (how far from rigid they moved), and the
@@ -163,12 +163,14 @@ def rigid_bridge(
     return out, quality
 
 
-def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w, noise2):
+def _bridge_samples(
+    positions, observed, t, i, last, following, donors, donor_w, noise2: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(s, 3) two-border rigid estimates of the missing samples (t, i) and (s,) the blended
     guides: (donor residual + ``noise2``) x lever-arm dilution."""
     d = donors[i]  # (s, k)
     filled = np.nan_to_num(positions)
-    estimates, valid, residuals = [], [], []
+    estimates, valid, guides = [], [], []
     for border in (last[t, i], following[t, i]):
         has = border >= 0
         r = np.where(has, border, 0)
@@ -178,14 +180,14 @@ def _bridge_samples(positions, observed, t, i, last, following, donors, donor_w,
         )
         estimates.append(moved)
         valid.append(ok & has)
-        residuals.append(np.nan_to_num((residual + noise2) * dilution))
+        guides.append(np.nan_to_num((residual + noise2) * dilution))
     (e_before, e_after), (v_before, v_after) = estimates, valid
     b, a = last[t, i].astype(float), following[t, i].astype(float)
     with np.errstate(invalid="ignore", divide="ignore"):
         alpha = np.where(v_before & v_after, (t - b) / (a - b), np.where(v_after, 1.0, 0.0))
     estimate = (1 - alpha)[:, None] * np.nan_to_num(e_before) + alpha[:, None] * np.nan_to_num(e_after)
-    residual = (1 - alpha) * residuals[0] + alpha * residuals[1]
+    guide = (1 - alpha) * guides[0] + alpha * guides[1]
     none = ~(v_before | v_after)
     estimate[none] = np.nan
-    residual[none] = np.nan
-    return estimate, residual
+    guide[none] = np.nan
+    return estimate, guide
