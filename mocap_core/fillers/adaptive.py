@@ -30,7 +30,8 @@ every filled sample.
    marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the
    validation take (while frames keep at least ``1 - probe_max_missing_share`` of the
    markers); the estimators' errors there scale their error variances over that very gap
-   (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps).
+   (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps). ``validation_frames`` (default off):
+   self-validation on the middle that many frames of a longer take only, which is faster.
    Markers the take never shows get an error model of their own, by hiding for the whole
    take the seen marker nearest to each. Without self-validation, rigid bridging overrides
    the Gaussian where it has an estimate.
@@ -54,7 +55,7 @@ from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
 from mocap_core.kernels.calibration import fit_error_model
 from mocap_core.kernels.continuity import bridge_factor, correct_borders, short_gap_mask
-from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask
+from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask, validation_rows
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.precision import fit_gaussian_map
 from mocap_core.kernels.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
@@ -95,6 +96,7 @@ class AdaptiveFiller(BodyPoseFiller):
         gap_probes: bool = True,
         probe_max_missing_share: float = 0.35,
         probe_prior_gaps: float = 1.0,
+        validation_frames: int | None = None,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
     ):
@@ -124,6 +126,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.gap_probes = gap_probes
         self.probe_max_missing_share = probe_max_missing_share
         self.probe_prior_gaps = probe_prior_gaps
+        self.validation_frames = validation_frames
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
 
@@ -214,20 +217,21 @@ class AdaptiveFiller(BodyPoseFiller):
             estimates, _, std, _ = self._estimators(take, spread)
             world = estimates[0]
             if "rigid" in members:  # rigid bridging, where it has an estimate, overrides the Gaussian
-                rigid = estimates[members.index("rigid")]
-                world = np.where(np.isnan(rigid), world, rigid)
+                world = np.where(np.isnan(rigid := estimates[members.index("rigid")]), world, rigid)
             return world, std
         # Self-validation: hide samples in gaps like the take's own (and probes of its gaps),
         # measure every estimator there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
-        hidden, probed = validation_mask(take.observed), None
+        rows, real_gaps = validation_rows(take.n_frames, self.validation_frames), gap_ids(~take.observed)
+        check = take if rows == slice(None) else take.with_positions(take.positions[rows])
+        hidden, probed = validation_mask(check.observed), None
         distance = mean_pose_distances(self.body_space_.pose_prior.mean)
         if self.gap_probes:
             min_frames, share = int(self.short_gap_s * take.frame_rate) + 1, self.probe_max_missing_share
-            probes, probed = gap_probes(take.observed, take.observed & ~hidden, distance, min_frames, share)
+            observed = check.observed
+            probes, probed = gap_probes(observed, observed & ~hidden, distance, min_frames, share, real_gaps[rows])
             hidden = hidden | probes
-        real_gaps = gap_ids(~take.observed)
-        errors_model, model, factors = self._validated(take, hidden, spread, probed, int(real_gaps.max()) + 1)
+        errors_model, model, factors = self._validated(check, hidden, spread, probed, int(real_gaps.max()) + 1)
         estimates, guide, std, _ = self._estimators(take, spread, model)
         unseen = ~take.observed.any(axis=0)
         unseen_model = errors_model

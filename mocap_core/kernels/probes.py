@@ -38,16 +38,22 @@ def unseen_proxies(observed: np.ndarray, distance: np.ndarray) -> np.ndarray:
 
 
 def gap_probes(
-    observed: np.ndarray, available: np.ndarray, distance: np.ndarray, min_frames: int, max_missing_share: float
+    observed: np.ndarray,
+    available: np.ndarray,
+    distance: np.ndarray,
+    min_frames: int,
+    max_missing_share: float,
+    ids: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Probes of the gaps of ``observed`` among the ``available`` samples (those not already
     hidden for validation): (frames, markers) samples to hide, and (frames, markers) the id
     (``gap_ids`` of the missing samples) of the gap each hidden sample stands for, -1
     elsewhere. Gaps shorter than ``min_frames`` and markers never seen get no probe; a probe
     is only placed while every frame it covers keeps at least ``1 - max_missing_share`` of
-    the markers."""
+    the markers. ``ids`` (frames, markers): the gap ids to report (default ``gap_ids`` of
+    ``observed``'s missing samples; a window of a take passes the take's)."""
     n_markers = observed.shape[1]
-    ids = gap_ids(~observed)
+    ids = gap_ids(~observed) if ids is None else ids
     hidden = np.zeros_like(observed)
     probed = np.full(observed.shape, -1, dtype=np.int64)
     missing_count = (~available).sum(axis=1)

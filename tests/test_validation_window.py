@@ -1,0 +1,42 @@
+"""Self-validation on a window of a long take (``validation_frames``)."""
+
+import numpy as np
+import pytest
+
+from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
+from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.kernels.ensemble import validation_rows
+
+
+def test_validation_rows_take_the_middle_of_a_longer_take():
+    assert validation_rows(5000, None) == slice(None)
+    assert validation_rows(2000, 2500) == slice(None)
+    assert validation_rows(5000, 2500.0) == slice(1250, 3750)  # settings arrive as floats
+    with pytest.raises(ValueError, match="validation_frames must be at least 100"):
+        validation_rows(5000, 50)
+
+
+def test_a_window_as_long_as_the_take_changes_nothing(liu_model_small, sample_takes):
+    take = next(iter(sample_takes.values()))
+    gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 8, 120, 0) & take.observed)
+    default = AdaptiveFiller(prior_model=liu_model_small).fill(gapped)
+    windowed = AdaptiveFiller(prior_model=liu_model_small, validation_frames=take.n_frames).fill(gapped)
+    np.testing.assert_array_equal(windowed.take.positions, default.take.positions)
+    np.testing.assert_array_equal(windowed.std_mm, default.std_mm)
+
+
+def test_a_window_of_a_long_take_keeps_its_accuracy(liu_model, cmu_takes):
+    """85_12 (4,499 frames, subject 85 held out of training): validating on its middle 1,500
+    frames costs at most 10 % RMSE under the protocol at N = 10."""
+    take = cmu_takes["85_12.c3d"]
+    removed = window_gaps(take.n_frames, take.n_markers, 10, 120, 0) & take.observed
+    gapped = take.with_missing(removed)
+    rmse = {
+        frames: rmse_per_marker(
+            take.positions,
+            AdaptiveFiller(prior_model=liu_model, validation_frames=frames).fill(gapped).take.positions,
+            removed,
+        )
+        for frames in (None, 1500)
+    }
+    assert rmse[1500] <= 1.1 * rmse[None], rmse
