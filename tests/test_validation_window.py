@@ -40,3 +40,20 @@ def test_a_window_of_a_long_take_keeps_its_accuracy(liu_model, cmu_takes):
         for frames in (None, 1500)
     }
     assert rmse[1500] <= 1.1 * rmse[None], rmse
+
+
+def test_a_window_still_models_a_marker_the_take_never_shows(liu_model, cmu_takes):
+    """The never-seen marker's proxy validation runs on the same window: RTHI hidden for the
+    whole of 85_12 is still filled everywhere, with a finite std, within 1.1x the default's RMSE
+    (89.3 against 89.2 mm)."""
+    take = cmu_takes["85_12.c3d"]
+    removed = np.zeros(take.observed.shape, dtype=bool)
+    removed[:, take.labels.index("RTHI")] = True
+    removed &= take.observed
+    gapped = take.with_missing(removed)
+    results = {f: AdaptiveFiller(prior_model=liu_model, validation_frames=f).fill(gapped) for f in (None, 1500)}
+    windowed = results[1500]
+    assert windowed.filled[removed].all()
+    assert np.isfinite(windowed.std_mm[removed]).all()
+    rmse = {f: rmse_per_marker(take.positions, r.take.positions, removed) for f, r in results.items()}
+    assert rmse[1500] <= 1.1 * rmse[None], rmse

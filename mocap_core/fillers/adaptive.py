@@ -236,7 +236,7 @@ class AdaptiveFiller(BodyPoseFiller):
         unseen = ~take.observed.any(axis=0)
         unseen_model = errors_model
         if unseen.any() and (~unseen).sum() > self.min_observed_markers:
-            unseen_model = self._validated(take, unseen_proxies(take.observed, distance), spread)[0] or errors_model
+            unseen_model = self._validated(check, unseen_proxies(check.observed, distance), spread)[0] or errors_model
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
