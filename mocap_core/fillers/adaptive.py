@@ -1,45 +1,40 @@
-"""The subject-adaptive filler: five estimators of every missing sample, combined by their
-errors measured on the take itself; spline for very short gaps; a standard deviation for
-every filled sample.
+"""The subject-adaptive filler: five estimators of every missing sample, combined by their errors measured on
+the take itself; spline for very short gaps; a standard deviation for every filled sample.
 
-1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of
-   the take's poses fitted by EM with the missing samples handled exactly
-   (``kernels.precision``), the trained model's mean and covariance a conjugate prior worth
-   ``prior_frames`` frames; each missing sample gets its conditional mean. Continuity
-   (``kernels.continuity``): the same estimate made at the observed gap borders as if
+1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of the take's poses
+   fitted by EM with the missing samples handled exactly (``kernels.precision``), the trained model's mean
+   and covariance a conjugate prior worth ``prior_frames`` frames; each missing sample gets its conditional
+   mean. Continuity (``kernels.continuity``): the same estimate made at the observed gap borders as if
    missing there; its residuals interpolated across the gap and added (not where more than
-   ``border_max_missing_share`` of the markers are missing). Model std: the conditional one,
-   scaled by the border residuals, shrunk near the borders (``residual_time_s``), times
-   ``std_inflation``.
-2. Affine (``barycentric_estimator``, ``kernels.barycentric``): the fixed-weight affine
-   combination of the ``barycentric_donors`` most rigid seen partners that fits the take's
-   Gaussian; exact on a rigid body and free of the body frame.
-3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid
-   partners carry the marker across the gap by a weighted least-squares rigid motion from
-   each border, as Vicon's and Qualisys' rigid-body fill do.
+   ``border_max_missing_share`` of the markers are missing). Model std: the conditional one, scaled by the
+   border residuals, shrunk near the borders (``residual_time_s``), times ``std_inflation``.
+2. Affine (``barycentric_estimator``, ``kernels.barycentric``): the fixed-weight affine combination of the
+   ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body and
+   free of the body frame.
+3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid partners carry the
+   marker across the gap by a weighted least-squares rigid motion from each border, as Vicon's and Qualisys'
+   rigid-body fill do.
 4. The trained model's global PCA (``prior_estimator``), for what the take cannot say.
-5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from
-   the Gaussian's estimate for ``take_pca_iterations``).
-6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern,
-   shifted in time, hides observed samples; the estimators' errors there, binned by distance
-   from the gap borders, per marker and against each one's per-sample guide, give the
-   minimum-variance combination weights and the calibrated std. The take's EM starts from
-   the validation take's model (``warm_em_iterations``). ``calibration``: how the std is
-   scaled, and ``spread_guide``, a per-gap factor from how much the estimators disagree, see
-   ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``): while a
-   marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the
-   validation take (while frames keep at least ``1 - probe_max_missing_share`` of the
-   markers); the estimators' errors there scale their error variances over that very gap
-   (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps). ``validation_frames`` (default off):
-   self-validation on the middle that many frames of a longer take only, which is faster.
-   Markers the take never shows get an error model of their own, by hiding for the whole
-   take the seen marker nearest to each. Without self-validation, rigid bridging overrides
-   the Gaussian where it has an estimate.
+5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from the Gaussian's
+   estimate for ``take_pca_iterations``, without the coordinates whose distance weight is below
+   ``take_pca_min_weight``).
+6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time,
+   hides observed samples; the estimators' errors there, binned by distance from the gap borders, per marker
+   and against each one's per-sample guide, give the minimum-variance combination weights and the calibrated
+   std. The take's EM starts from the validation take's model (``warm_em_iterations``). ``calibration``: how
+   the std is scaled, and ``spread_guide``, a per-gap factor from how much the estimators disagree, see
+   ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``): while a marker is missing, its
+   nearest seen marker (in the trained mean pose) is hidden too in the validation take (while frames keep at
+   least ``1 - probe_max_missing_share`` of the markers); the estimators' errors there scale their error
+   variances over that very gap (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps). ``validation_frames``
+   (default off): self-validation on the middle that many frames of a longer take only, which is faster.
+   Markers the take never shows get an error model of their own, by hiding for the whole take the seen
+   marker nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an
+   estimate.
 7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
 
-The switches above and ``use_take_statistics``, ``border_correction``, ``self_validation``,
-``error_guides`` are measured one by one by benchmarks/ablation.py.
-"""
+The switches above and ``use_take_statistics``, ``border_correction``, ``self_validation``, ``error_guides``
+are measured one by one by benchmarks/ablation.py."""
 
 from __future__ import annotations
 
@@ -91,6 +86,7 @@ class AdaptiveFiller(BodyPoseFiller):
         prior_estimator: bool = True,
         take_pca_estimator: bool = True,
         take_pca_iterations: int = 3,
+        take_pca_min_weight: float = 0.01,
         barycentric_estimator: bool = True,
         barycentric_donors: int = 6,
         gap_probes: bool = True,
@@ -121,6 +117,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.prior_estimator = prior_estimator
         self.take_pca_estimator = take_pca_estimator
         self.take_pca_iterations = take_pca_iterations
+        self.take_pca_min_weight = take_pca_min_weight
         self.barycentric_estimator = barycentric_estimator
         self.barycentric_donors = barycentric_donors
         self.gap_probes = gap_probes
@@ -190,7 +187,9 @@ class AdaptiveFiller(BodyPoseFiller):
             elif member == "prior":  # the trained model's estimate, without a guide
                 estimate, member_guide = self.prior_model.as_global_pca().fill(take).take.positions, no_guide
             else:  # the take-only PCA, its iterations started from the Gaussian's estimate
-                pca = TrialPCAFiller(n_iterations=self.take_pca_iterations)
+                pca = TrialPCAFiller(
+                    n_iterations=self.take_pca_iterations, fallback_min_weight=self.take_pca_min_weight
+                )
                 estimate, member_guide = pca.fill(take, start=world).take.positions, no_guide
             out.append(np.where(take.observed[..., None], np.nan, estimate))
             guide.append(member_guide)

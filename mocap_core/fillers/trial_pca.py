@@ -132,6 +132,7 @@ class TrialPCAFiller(BaseEstimator):
         fallback_scale_mm: float = 250.0,
         n_iterations: int = 6,
         min_observed_markers: int = 4,
+        fallback_min_weight: float = 0.0,
     ):
         self.strategy = strategy
         self.min_cum_sv = min_cum_sv
@@ -142,6 +143,7 @@ class TrialPCAFiller(BaseEstimator):
         self.fallback_scale_mm = fallback_scale_mm
         self.n_iterations = n_iterations
         self.min_observed_markers = min_observed_markers
+        self.fallback_min_weight = fallback_min_weight
 
     def fit(self, takes: Sequence[Take] = ()) -> TrialPCAFiller:
         """Nothing to learn from other takes."""
@@ -263,31 +265,37 @@ class TrialPCAFiller(BaseEstimator):
                 else:
                     y_gap = y[~seen[:, i]]
                     gap_sum, gap_gram = y_gap.sum(axis=0), y_gap.T @ y_gap
-                mean = (total - gap_sum) / count
-                w = np.repeat(weight[i], 3)
-                cov = ((gram - gap_gram) / count - np.outer(mean, mean)) * np.outer(w, w)
+                # the coordinates that weigh in for marker i (all by default)
+                cols = np.flatnonzero(np.repeat(weight[i] >= self.fallback_min_weight, 3))
+                own = int(np.searchsorted(cols, 3 * i))  # marker i's x within cols
+                mean = ((total - gap_sum) / count)[cols]
+                w = np.repeat(weight[i], 3)[cols]
+                block = (gram - gap_gram)[np.ix_(cols, cols)] if len(cols) < d else gram - gap_gram
+                cov = (block / count - np.outer(mean, mean)) * np.outer(w, w)
                 lam, vec = _eig_desc(cov)
                 k = min(_n_kept(lam, self.fallback_variance), len(lam) - 1)
                 noise = max(float(lam[k:].mean()), 1e-6 * float(lam[0]), 1e-12)
                 u = vec[:, :k]
+                seen_cols = seen3[hiding][:, cols]
                 # PPCA posterior mean: (I - U_hᵀU_h)/noise + Λ⁻¹ in the latent space, per pattern
-                outer = (u[:, :, None] * u[:, None, :]).reshape(d, k * k)
-                a = (np.eye(k) - ((1.0 - seen3[hiding]) @ outer).reshape(len(hiding), k, k)) / noise
+                outer = (u[:, :, None] * u[:, None, :]).reshape(len(cols), k * k)
+                a = (np.eye(k) - ((1.0 - seen_cols) @ outer).reshape(len(hiding), k, k)) / noise
                 a += np.diag(1.0 / np.maximum(lam[:k], 1e-12))
-                gain = np.linalg.solve(a, np.broadcast_to(u[3 * i : 3 * i + 3].T, (len(hiding), k, 3)))
+                gain = np.linalg.solve(a, np.broadcast_to(u[own : own + 3].T, (len(hiding), k, 3)))
                 if len(hiding) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
-                    maps = seen3[hiding][:, :, None] * ((w[:, None] * u) @ gain) / noise  # (patterns, d, 3)
-                    offsets = mean @ maps  # (patterns, 3)
+                    maps = np.zeros((len(hiding), d, 3))  # zero on the coordinates left out
+                    maps[:, cols] = seen_cols[:, :, None] * ((w[:, None] * u) @ gain) / noise
+                    offsets = mean @ maps[:, cols]  # (patterns, 3)
                     for p, j in enumerate(hiding):
                         rows = groups[j][1]
                         z = y[rows] @ maps[p] - offsets[p]
-                        new[rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[rows]
+                        new[rows, i] = mean[own : own + 3] + z / w[own] + centroid[rows]
                 else:  # many patterns: through the latent space, row by row
                     gap_rows = np.flatnonzero(~seen[:, i])
                     position = np.full(len(kinds), -1)
                     position[hiding] = np.arange(len(hiding))
-                    proj = ((y[gap_rows] - mean) * seen3[kind[gap_rows]]) @ (w[:, None] * u)
+                    proj = ((y[np.ix_(gap_rows, cols)] - mean) * seen3[kind[gap_rows]][:, cols]) @ (w[:, None] * u)
                     z = np.einsum("rk,rkj->rj", proj, gain[position[kind[gap_rows]]]) / noise
-                    new[gap_rows, i] = mean[3 * i : 3 * i + 3] + z / w[3 * i] + centroid[gap_rows]
+                    new[gap_rows, i] = mean[own : own + 3] + z / w[own] + centroid[gap_rows]
             est = new
         out[:, todo] = est[:, todo]
