@@ -69,3 +69,12 @@ def test_frames_with_too_few_markers_stay_missing(take):
 def test_unknown_strategy_is_refused(take):
     with pytest.raises(ValueError, match="strategy"):
         TrialPCAFiller(strategy="R3").fill(take)
+
+
+def test_extension_without_far_coordinates_keeps_its_accuracy(take):
+    """fallback_min_weight (the adaptive filler's take-PCA member: 0.01) leaves out coordinates
+    whose distance weight is below it; the peer itself keeps them all (0)."""
+    mask = window_gaps(take.n_frames, take.n_markers, 10, round(take.frame_rate), seed=1) & take.observed
+    full, _ = errors(take, mask, TrialPCAFiller())
+    near, _ = errors(take, mask, TrialPCAFiller(fallback_min_weight=0.01))
+    assert near != full and near < 1.05 * full, (near, full)

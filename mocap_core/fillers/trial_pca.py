@@ -244,6 +244,11 @@ class TrialPCAFiller(BaseEstimator):
         seen3 = np.repeat(kinds, 3, axis=1).astype(float)  # (patterns, columns)
         n_missing = (~seen).sum(axis=0)
         hides = (~kinds[:, todo]).T.astype(float)  # (todo, patterns): which patterns hide each marker
+        # per pattern, the markers of ``todo`` it hides (their slots): one product per pattern
+        slots = [np.flatnonzero(~kinds[j, todo]) for j in range(len(kinds))]
+        slot = np.full((len(kinds), len(todo)), -1)
+        for j, hidden in enumerate(slots):
+            slot[j, hidden] = np.arange(len(hidden))
         for _ in range(self.n_iterations):
             centroid = est.mean(axis=1)
             y = (est - centroid[:, None]).reshape(n, -1)
@@ -255,6 +260,9 @@ class TrialPCAFiller(BaseEstimator):
             else:
                 total, gram = y.sum(axis=0), y.T @ y
             new = est.copy()
+            pattern_maps = [np.zeros((d, 3 * len(hidden))) for hidden in slots]
+            pattern_offsets = [np.zeros(3 * len(hidden)) for hidden in slots]
+            mapped = [np.zeros(len(hidden), dtype=bool) for hidden in slots]
             for at, i in enumerate(todo):
                 hiding = np.flatnonzero(~kinds[:, i])  # the patterns that hide marker i
                 count = n - n_missing[i]
@@ -283,13 +291,13 @@ class TrialPCAFiller(BaseEstimator):
                 a += np.diag(1.0 / np.maximum(lam[:k], 1e-12))
                 gain = np.linalg.solve(a, np.broadcast_to(u[own : own + 3].T, (len(hiding), k, 3)))
                 if len(hiding) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
-                    maps = np.zeros((len(hiding), d, 3))  # zero on the coordinates left out
-                    maps[:, cols] = seen_cols[:, :, None] * ((w[:, None] * u) @ gain) / noise
-                    offsets = mean @ maps[:, cols]  # (patterns, 3)
-                    for p, j in enumerate(hiding):
-                        rows = groups[j][1]
-                        z = y[rows] @ maps[p] - offsets[p]
-                        new[rows, i] = mean[own : own + 3] + z / w[own] + centroid[rows]
+                    maps = seen_cols[:, :, None] * ((w[:, None] * u) @ gain) / (noise * w[own])
+                    offsets = mean[own : own + 3] - mean @ maps  # (patterns, 3)
+                    for p, j in enumerate(hiding):  # applied below, with the pattern's other markers
+                        at_j = slot[j, at]
+                        pattern_maps[j][cols, 3 * at_j : 3 * at_j + 3] = maps[p]
+                        pattern_offsets[j][3 * at_j : 3 * at_j + 3] = offsets[p]
+                        mapped[j][at_j] = True
                 else:  # many patterns: through the latent space, row by row
                     gap_rows = np.flatnonzero(~seen[:, i])
                     position = np.full(len(kinds), -1)
@@ -297,5 +305,9 @@ class TrialPCAFiller(BaseEstimator):
                     proj = ((y[np.ix_(gap_rows, cols)] - mean) * seen3[kind[gap_rows]][:, cols]) @ (w[:, None] * u)
                     z = np.einsum("rk,rkj->rj", proj, gain[position[kind[gap_rows]]]) / noise
                     new[gap_rows, i] = mean[own : own + 3] + z / w[own] + centroid[gap_rows]
+            for j, (_, rows) in enumerate(groups):
+                if mapped[j].any():
+                    z = (y[rows] @ pattern_maps[j] + pattern_offsets[j]).reshape(len(rows), -1, 3)
+                    new[np.ix_(rows, todo[slots[j][mapped[j]]])] = z[:, mapped[j]] + centroid[rows, None]
             est = new
         out[:, todo] = est[:, todo]
