@@ -76,6 +76,10 @@ class Take:
     def with_positions(self, positions: np.ndarray) -> Take:
         return replace(self, positions=positions)
 
+    def every_kth_frame(self, k: int) -> Take:
+        """Every ``k``-th frame, at ``frame_rate / k`` (frame numbers are not kept)."""
+        return replace(self, positions=self.positions[::k], frame_rate=self.frame_rate / k)
+
     def with_missing(self, remove: np.ndarray) -> Take:
         """A copy with the samples where ``remove`` (frames, markers) is True set missing."""
         pos = self.positions.copy()

@@ -27,7 +27,7 @@ the take itself; spline for very short gaps; a standard deviation for every fill
    nearest seen marker (in the trained mean pose) is hidden too in the validation take (while frames keep at
    least ``1 - probe_max_missing_share`` of the markers); the estimators' errors there scale their error
    variances over that very gap (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps). ``validation_frames``
-   (default off): self-validation on the middle that many frames of a longer take only, which is faster.
+   (default off): self-validation on every k-th frame of a longer take, at most that many, which is faster.
    Markers the take never shows get an error model of their own, by hiding for the whole take the seen
    marker nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an
    estimate.
@@ -222,11 +222,11 @@ class AdaptiveFiller(BodyPoseFiller):
         # measure every estimator there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
         rows, real_gaps = validation_rows(take.n_frames, self.validation_frames), gap_ids(~take.observed)
-        check = take if rows == slice(None) else take.with_positions(take.positions[rows])
+        check = take if rows == slice(None) else take.every_kth_frame(rows.step)
         hidden, probed = validation_mask(check.observed), None
         distance = mean_pose_distances(self.body_space_.pose_prior.mean)
         if self.gap_probes:
-            min_frames, share = int(self.short_gap_s * take.frame_rate) + 1, self.probe_max_missing_share
+            min_frames, share = int(self.short_gap_s * check.frame_rate) + 1, self.probe_max_missing_share
             observed = check.observed
             probes, probed = gap_probes(observed, observed & ~hidden, distance, min_frames, share, real_gaps[rows])
             hidden = hidden | probes

@@ -65,14 +65,14 @@ MIN_VALIDATION_FRAMES = 100  # a shorter window holds too few validation gaps
 
 
 def validation_rows(n_frames: int, max_frames: int | None) -> slice:
-    """The frames self-validation runs on: all of them, or the middle ``max_frames`` of a longer
-    take (its cost grows with the take; its error model needs only enough gaps)."""
+    """The frames self-validation runs on: all of them, or every k-th frame of a longer take
+    so that at most ``max_frames`` remain (its cost grows with the take; its error model needs
+    only enough gaps, and every gap of the take keeps its probes)."""
     if max_frames is None or n_frames <= max_frames:
         return slice(None)
     if max_frames < MIN_VALIDATION_FRAMES:
         raise ValueError(f"validation_frames must be at least {MIN_VALIDATION_FRAMES}, got {max_frames}")
-    start = (n_frames - int(max_frames)) // 2
-    return slice(start, start + int(max_frames))
+    return slice(None, None, -(-n_frames // int(max_frames)))
 
 
 def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:

@@ -32,19 +32,28 @@ def conditional(
     out = data.copy()
     variance = np.zeros_like(data)
     blocks = []
+    precision = None  # C^-1, once, for the patterns with fewer missing than observed coordinates
     for observed, rows in groups:
         missing = ~observed
         if not missing.any():
             blocks.append(None)
             continue
+        centred = data[np.ix_(rows, observed)] - model.mean[observed]
         if not observed.any():
             out[np.ix_(rows, missing)] = model.mean[missing]
             cov = model.covariance[np.ix_(missing, missing)]
+        elif missing.sum() < observed.sum():  # x_m | x_o ~ N(mu_m - P_mm^-1 P_mo (x_o - mu_o), P_mm^-1)
+            if precision is None:
+                precision = np.linalg.inv(model.covariance)
+                precision = 0.5 * (precision + precision.T)
+            cov = np.linalg.inv(precision[np.ix_(missing, missing)])
+            cov = 0.5 * (cov + cov.T)
+            gain_t = -(cov @ precision[np.ix_(missing, observed)])  # (m, o)
+            out[np.ix_(rows, missing)] = model.mean[missing] + centred @ gain_t.T
         else:
             c_oo = model.covariance[np.ix_(observed, observed)]
             c_om = model.covariance[np.ix_(observed, missing)]
             gain = np.linalg.solve(c_oo, c_om)  # (o, m)
-            centred = data[np.ix_(rows, observed)] - model.mean[observed]
             out[np.ix_(rows, missing)] = model.mean[missing] + centred @ gain
             cov = model.covariance[np.ix_(missing, missing)] - c_om.T @ gain
         variance[np.ix_(rows, missing)] = np.maximum(np.diag(cov), 0.0)
