@@ -43,7 +43,7 @@ def test_conditional_equals_the_covariance_form(sample_takes):
     train = complete_body_poses(sample_takes["02_05.c3d"])[0]
     model = GaussianModel(train.mean(axis=0), training_covariance(train))
     poses = complete_body_poses(sample_takes["85_02.c3d"])[0]
-    for n_missing in (10, 30):  # 30 of 41 markers: more missing than observed
+    for n_missing in (10, 30):  # the precision form; at 30 of 41 markers, the covariance form
         mask = np.repeat(window_gaps(len(poses), 41, n_missing, 120, 0), 3, axis=1)
         data = np.where(mask, np.nan, poses)
         completed, variance, _ = conditional(data, model)

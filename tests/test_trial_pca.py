@@ -78,3 +78,16 @@ def test_extension_without_far_coordinates_keeps_its_accuracy(take):
     full, _ = errors(take, mask, TrialPCAFiller())
     near, _ = errors(take, mask, TrialPCAFiller(fallback_min_weight=0.01))
     assert near != full and near < 1.05 * full, (near, full)
+
+
+def test_a_marker_seen_only_between_the_sampled_frames_is_filled(take):
+    """Marker distances come from every k-th frame (k = 3 here); a marker seen in frames 1-2
+    only has no distance to anything, yet it is at distance 0 from itself: it keeps its own
+    coordinates, also when far coordinates are left out (this crashed with them left out)."""
+    mask = window_gaps(take.n_frames, take.n_markers, 10, round(take.frame_rate), seed=0)
+    mask[:, 5] = True
+    mask[1:3, 5] = False
+    mask &= take.observed
+    for min_weight in (0.0, 0.01):
+        ours, linear = errors(take, mask, TrialPCAFiller(fallback_min_weight=min_weight))
+        assert ours < 0.3 * linear, (min_weight, ours, linear)

@@ -26,6 +26,8 @@ that marker is seen, each coordinate weighted by exp(-d²/2σ²) of its mean dis
 marker (σ = ``fallback_scale_mm`` = 250 mm); the missing coordinates of each frame come from
 the seen ones by least squares regularised as the PPCA posterior mean (prior variance =
 eigenvalue, noise = mean discarded eigenvalue); starting from linear interpolation, six times.
+``fallback_min_weight`` (default 0: all) leaves out the coordinates whose weight is below it
+(the adaptive filler's take-PCA member uses 0.01: markers farther than about 760 mm).
 
 How it was checked: a line-by-line transcription of the MATLAB PredictMissingMarkers (as
 published with the paper, Tits 2017 speed edit; same logic as pyCGM2's
@@ -232,6 +234,7 @@ class TrialPCAFiller(BaseEstimator):
         if start is not None:  # a better first guess where one is given
             est = np.where(np.isnan(out) & ~np.isnan(start), start, est)
         weight = np.exp(-(dist**2) / (2 * self.fallback_scale_mm**2))
+        np.fill_diagonal(weight, 1.0)  # a marker seen only between the sampled frames has a NaN distance row
         groups = pattern_groups(~seen)  # which markers each frame sees
         kinds = np.stack([observed for observed, _ in groups])
         kind = np.empty(n, dtype=np.int64)
@@ -274,7 +277,7 @@ class TrialPCAFiller(BaseEstimator):
                     y_gap = y[~seen[:, i]]
                     gap_sum, gap_gram = y_gap.sum(axis=0), y_gap.T @ y_gap
                 # the coordinates that weigh in for marker i (all by default)
-                cols = np.flatnonzero(np.repeat(weight[i] >= self.fallback_min_weight, 3))
+                cols = np.flatnonzero(np.repeat(weight[i] >= self.fallback_min_weight, 3))  # marker i's own kept
                 own = int(np.searchsorted(cols, 3 * i))  # marker i's x within cols
                 mean = ((total - gap_sum) / count)[cols]
                 w = np.repeat(weight[i], 3)[cols]

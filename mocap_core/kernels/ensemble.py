@@ -61,7 +61,7 @@ def validation_mask(observed: np.ndarray) -> np.ndarray:
     return keep & observed
 
 
-MIN_VALIDATION_FRAMES = 100  # a shorter window holds too few validation gaps
+MIN_VALIDATION_FRAMES = 100  # fewer validated frames hold too few validation gaps
 
 
 def validation_rows(n_frames: int, max_frames: int | None) -> slice:
