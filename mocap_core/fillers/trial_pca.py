@@ -17,7 +17,7 @@ reconstruction of Federolf (2013), PLoS ONE 8(10): e78689:
   ``distal_threshold`` (0.5) × its mean marker distance, and gapped markers whose gaps
   overlap its own, are dropped, so that the frames where the rest is seen are the training set.
 
-Extension (not in the paper): a take with no complete frame (e.g. the paper's own protocol,
+Extension (not in the paper; ``kernels.take_pca``): a take with no complete frame (e.g. the paper's own protocol,
 a fresh random set of markers missing every second), a take with no gap-free marker, or an R2
 marker with fewer than ``MIN_TRAINING_FRAMES`` training frames, is filled by a per-marker
 weighted PCA of the take: for each such marker, a PCA (``fallback_variance`` = 99.9 % of the
@@ -47,12 +47,10 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from threadpoolctl import threadpool_limits
 
-from mocap_core.kernels.subspace import pattern_groups
+from mocap_core.kernels.take_pca import eig_descending, fill_by_take_pca, n_for_share
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
 
-KIND_GRAM_BYTES = 64 * 2**20
-MAX_PATTERN_LOOP = 64  # more missing patterns per marker: one latent projection per row instead
 MIN_TRAINING_FRAMES = 10  # fewer frames with the relevant markers seen: the extension fills the marker
 
 
@@ -81,17 +79,6 @@ def mean_marker_distances(positions: np.ndarray, max_frames: int = 500) -> np.nd
     return np.nan_to_num(out, nan=float(np.nanmax(out)) if np.isfinite(out).any() else 0.0)
 
 
-def _eig_desc(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    lam, vec = np.linalg.eigh(cov)
-    return np.maximum(lam[::-1], 0.0), vec[:, ::-1]
-
-
-def _n_kept(values: np.ndarray, share: float) -> int:
-    """Smallest count whose cumulative sum reaches ``share`` of the total."""
-    total = values.sum()
-    return int(np.searchsorted(np.cumsum(values), share * total - 1e-12 * total) + 1) if total > 0 else 1
-
-
 def _federolf_reconstruct(x, train, active, gap, weight, rec_rows, min_cum_sv):
     """Federolf (2013) eq. 1 on columns ``active`` (bool, over columns of x) of the training
     rows; returns the gap columns (``gap`` bool over active columns) for ``rec_rows``."""
@@ -101,23 +88,14 @@ def _federolf_reconstruct(x, train, active, gap, weight, rec_rows, min_cum_sv):
     w = weight[active]
     z = (xt - mean) / sd * w
     cov = z.T @ z / max(len(z) - 1, 1)
-    lam, vec = _eig_desc(cov)
+    lam, vec = eig_descending(cov)
     obs = ~gap
-    lam0, vec0 = _eig_desc(cov[np.ix_(obs, obs)])  # the PCA with the gapped columns zeroed
-    k = min(max(_n_kept(np.sqrt(lam), min_cum_sv), _n_kept(np.sqrt(lam0), min_cum_sv)), int(obs.sum()))
+    lam0, vec0 = eig_descending(cov[np.ix_(obs, obs)])  # the PCA with the gapped columns zeroed
+    k = min(max(n_for_share(np.sqrt(lam), min_cum_sv), n_for_share(np.sqrt(lam0), min_cum_sv)), int(obs.sum()))
     v, v0 = vec[:, :k], vec0[:, :k]
     gain = v0 @ (v[obs].T @ v0) @ v[gap].T  # (observed, gapped) block of V0 T Vᵀ
     m0 = (x[rec_rows][:, active][:, obs] - mean[obs]) / sd[obs] * w[obs]
     return mean[gap] + (m0 @ gain) * sd[gap] / w[gap]
-
-
-def _linear_fill(x: np.ndarray, seen: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    out = x.copy()
-    for j in np.flatnonzero(~seen.all(axis=0) & seen.any(axis=0)):
-        s = seen[:, j]
-        for c in range(3):
-            out[~s, j, c] = np.interp(frames[~s], frames[s], x[s, j, c])
-    return out
 
 
 class TrialPCAFiller(BaseEstimator):
@@ -181,7 +159,18 @@ class TrialPCAFiller(BaseEstimator):
             x = (p - centre[:, None]).reshape(len(p), -1)
             todo = self._paper(x, seen, gapped, dist, out, centre)
         if todo:
-            self._take_pca(p, seen, frames, np.array(todo), dist, out, start)
+            fill_by_take_pca(
+                seen,
+                frames,
+                np.array(todo),
+                dist,
+                out,
+                start,
+                scale_mm=self.fallback_scale_mm,
+                variance_share=self.fallback_variance,
+                n_iterations=self.n_iterations,
+                min_weight=self.fallback_min_weight,
+            )
         return out
 
     def _paper(self, x, seen, gapped, dist, out, centre) -> list[int]:
@@ -225,92 +214,3 @@ class TrialPCAFiller(BaseEstimator):
             )
             out[rec, i] = filled + centre[rec]
         return left
-
-    def _take_pca(self, p, seen, frames, todo, dist, out, start=None) -> None:
-        """The extension: per-marker weighted PCA of the take, iterated from linear
-        interpolation (or from ``start`` where it has an estimate)."""
-        n = len(seen)
-        est = _linear_fill(out, ~np.isnan(out[:, :, 0]), frames.astype(float))
-        if start is not None:  # a better first guess where one is given
-            est = np.where(np.isnan(out) & ~np.isnan(start), start, est)
-        weight = np.exp(-(dist**2) / (2 * self.fallback_scale_mm**2))
-        np.fill_diagonal(weight, 1.0)  # a marker seen only between the sampled frames has a NaN distance row
-        groups = pattern_groups(~seen)  # which markers each frame sees
-        kinds = np.stack([observed for observed, _ in groups])
-        kind = np.empty(n, dtype=np.int64)
-        for j, (_, rows) in enumerate(groups):
-            kind[rows] = j
-        # few distinct patterns (one per window under the paper's protocol): per-pattern sums,
-        # while their scatter matrices fit in KIND_GRAM_BYTES
-        d = 3 * seen.shape[1]
-        few = len(kinds) <= min(KIND_GRAM_BYTES // (8 * d * d), n // 16)
-        seen3 = np.repeat(kinds, 3, axis=1).astype(float)  # (patterns, columns)
-        n_missing = (~seen).sum(axis=0)
-        hides = (~kinds[:, todo]).T.astype(float)  # (todo, patterns): which patterns hide each marker
-        # per pattern, the markers of ``todo`` it hides (their slots): one product per pattern
-        slots = [np.flatnonzero(~kinds[j, todo]) for j in range(len(kinds))]
-        slot = np.full((len(kinds), len(todo)), -1)
-        for j, hidden in enumerate(slots):
-            slot[j, hidden] = np.arange(len(hidden))
-        for _ in range(self.n_iterations):
-            centroid = est.mean(axis=1)
-            y = (est - centroid[:, None]).reshape(n, -1)
-            if few:
-                kind_sum = np.stack([y[rows].sum(axis=0) for _, rows in groups])
-                kind_gram = np.stack([y[rows].T @ y[rows] for _, rows in groups]).reshape(len(groups), -1)
-                total, gram = kind_sum.sum(axis=0), kind_gram.sum(axis=0).reshape(d, d)
-                gap_sums, gap_grams = hides @ kind_sum, hides @ kind_gram  # one product for all markers
-            else:
-                total, gram = y.sum(axis=0), y.T @ y
-            new = est.copy()
-            pattern_maps = [np.zeros((d, 3 * len(hidden))) for hidden in slots]
-            pattern_offsets = [np.zeros(3 * len(hidden)) for hidden in slots]
-            mapped = [np.zeros(len(hidden), dtype=bool) for hidden in slots]
-            for at, i in enumerate(todo):
-                hiding = np.flatnonzero(~kinds[:, i])  # the patterns that hide marker i
-                count = n - n_missing[i]
-                if count < 2:
-                    continue
-                if few:  # sums over the patterns that hide marker i
-                    gap_sum, gap_gram = gap_sums[at], gap_grams[at].reshape(d, d)
-                else:
-                    y_gap = y[~seen[:, i]]
-                    gap_sum, gap_gram = y_gap.sum(axis=0), y_gap.T @ y_gap
-                # the coordinates that weigh in for marker i (all by default)
-                cols = np.flatnonzero(np.repeat(weight[i] >= self.fallback_min_weight, 3))  # marker i's own kept
-                own = int(np.searchsorted(cols, 3 * i))  # marker i's x within cols
-                mean = ((total - gap_sum) / count)[cols]
-                w = np.repeat(weight[i], 3)[cols]
-                block = (gram - gap_gram)[np.ix_(cols, cols)] if len(cols) < d else gram - gap_gram
-                cov = (block / count - np.outer(mean, mean)) * np.outer(w, w)
-                lam, vec = _eig_desc(cov)
-                k = min(_n_kept(lam, self.fallback_variance), len(lam) - 1)
-                noise = max(float(lam[k:].mean()), 1e-6 * float(lam[0]), 1e-12)
-                u = vec[:, :k]
-                seen_cols = seen3[hiding][:, cols]
-                # PPCA posterior mean: (I - U_hᵀU_h)/noise + Λ⁻¹ in the latent space, per pattern
-                outer = (u[:, :, None] * u[:, None, :]).reshape(len(cols), k * k)
-                a = (np.eye(k) - ((1.0 - seen_cols) @ outer).reshape(len(hiding), k, k)) / noise
-                a += np.diag(1.0 / np.maximum(lam[:k], 1e-12))
-                gain = np.linalg.solve(a, np.broadcast_to(u[own : own + 3].T, (len(hiding), k, 3)))
-                if len(hiding) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
-                    maps = seen_cols[:, :, None] * ((w[:, None] * u) @ gain) / (noise * w[own])
-                    offsets = mean[own : own + 3] - mean @ maps  # (patterns, 3)
-                    for p, j in enumerate(hiding):  # applied below, with the pattern's other markers
-                        at_j = slot[j, at]
-                        pattern_maps[j][cols, 3 * at_j : 3 * at_j + 3] = maps[p]
-                        pattern_offsets[j][3 * at_j : 3 * at_j + 3] = offsets[p]
-                        mapped[j][at_j] = True
-                else:  # many patterns: through the latent space, row by row
-                    gap_rows = np.flatnonzero(~seen[:, i])
-                    position = np.full(len(kinds), -1)
-                    position[hiding] = np.arange(len(hiding))
-                    proj = ((y[np.ix_(gap_rows, cols)] - mean) * seen3[kind[gap_rows]][:, cols]) @ (w[:, None] * u)
-                    z = np.einsum("rk,rkj->rj", proj, gain[position[kind[gap_rows]]]) / noise
-                    new[gap_rows, i] = mean[own : own + 3] + z / w[own] + centroid[gap_rows]
-            for j, (_, rows) in enumerate(groups):
-                if mapped[j].any():
-                    z = (y[rows] @ pattern_maps[j] + pattern_offsets[j]).reshape(len(rows), -1, 3)
-                    new[np.ix_(rows, todo[slots[j][mapped[j]]])] = z[:, mapped[j]] + centroid[rows, None]
-            est = new
-        out[:, todo] = est[:, todo]
