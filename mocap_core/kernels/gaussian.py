@@ -16,6 +16,12 @@ class GaussianModel:
     covariance: np.ndarray  # (d, d)
 
 
+def precision_matrix(covariance: np.ndarray) -> np.ndarray:
+    """C^-1, symmetrised (also for a stack of matrices)."""
+    p = np.linalg.inv(covariance)
+    return 0.5 * (p + np.swapaxes(p, -1, -2))
+
+
 def conditional(
     data: np.ndarray,
     model: GaussianModel,
@@ -44,10 +50,8 @@ def conditional(
             cov = model.covariance[np.ix_(missing, missing)]
         elif missing.sum() < observed.sum():  # x_m | x_o ~ N(mu_m - P_mm^-1 P_mo (x_o - mu_o), P_mm^-1)
             if precision is None:
-                precision = np.linalg.inv(model.covariance)
-                precision = 0.5 * (precision + precision.T)
-            cov = np.linalg.inv(precision[np.ix_(missing, missing)])
-            cov = 0.5 * (cov + cov.T)
+                precision = precision_matrix(model.covariance)
+            cov = precision_matrix(precision[np.ix_(missing, missing)])
             gain_t = -(cov @ precision[np.ix_(missing, observed)])  # (m, o)
             out[np.ix_(rows, missing)] = model.mean[missing] + centred @ gain_t.T
         else:

@@ -17,14 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_core.kernels.gaussian import GaussianModel
+from mocap_core.kernels.gaussian import GaussianModel, precision_matrix
 from mocap_core.kernels.subspace import pattern_groups
-
-
-def _precision(covariance: np.ndarray) -> np.ndarray:
-    p = np.linalg.inv(covariance)
-    return 0.5 * (p + p.T)
-
 
 # patterns solved together, sharing one stack of (observed x observed) scatters: caps memory
 BATCH_PATTERNS = 64
@@ -55,8 +49,7 @@ def _expected_moments(batch: dict, mu: np.ndarray, precision: np.ndarray, d: int
     """The batch's expected sums (d,) and second moments (d, d) of its missing coordinates
     (with their cross terms) under the current model, added over its patterns."""
     m_idx, o_idx, count = batch["m"], batch["o"], batch["count"]
-    cond = np.linalg.inv(precision[m_idx[:, :, None], m_idx[:, None, :]])
-    cond = 0.5 * (cond + cond.transpose(0, 2, 1))
+    cond = precision_matrix(precision[m_idx[:, :, None], m_idx[:, None, :]])
     gain_t = -cond @ precision[m_idx[:, :, None], o_idx[:, None, :]]  # (p, m, o)
     offset = mu[m_idx] - np.einsum("pmo,po->pm", gain_t, mu[o_idx])
     g_s = np.einsum("pmo,po->pm", gain_t, batch["s_o"])
@@ -107,7 +100,7 @@ def fit_gaussian_map(
     batches = _batches([item for item in stats if item[0].any()], d)
     for _ in range(n_iterations):
         mu, cov = model.mean, model.covariance
-        precision = _precision(cov)
+        precision = precision_matrix(cov)
         total = base_total.copy()
         second = base_second.copy()
         for count in nothing_seen:  # frames with nothing observed: the model's own moments

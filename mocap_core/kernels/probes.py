@@ -51,7 +51,7 @@ def gap_probes(
     elsewhere. Gaps shorter than ``min_frames`` and markers never seen get no probe; a probe
     is only placed while every frame it covers keeps at least ``1 - max_missing_share`` of
     the markers. ``ids`` (frames, markers): the gap ids to report (default ``gap_ids`` of
-    ``observed``'s missing samples; a window of a take passes the take's)."""
+    ``observed``'s missing samples; a thinned take passes the full take's, thinned)."""
     n_markers = observed.shape[1]
     ids = gap_ids(~observed) if ids is None else ids
     hidden = np.zeros_like(observed)

@@ -108,8 +108,7 @@ def fill_by_take_pca(
             own = int(np.searchsorted(cols, 3 * i))  # marker i's x within cols
             mean = ((total - gap_sum) / count)[cols]
             w = np.repeat(weight[i], 3)[cols]
-            block = (gram - gap_gram)[np.ix_(cols, cols)] if len(cols) < d else gram - gap_gram
-            cov = (block / count - np.outer(mean, mean)) * np.outer(w, w)
+            cov = ((gram - gap_gram)[np.ix_(cols, cols)] / count - np.outer(mean, mean)) * np.outer(w, w)
             lam, vec = eig_descending(cov)
             k = min(n_for_share(lam, variance_share), len(lam) - 1)
             noise = max(float(lam[k:].mean()), 1e-6 * float(lam[0]), 1e-12)
