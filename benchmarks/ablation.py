@@ -82,6 +82,15 @@ def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMill
     return model
 
 
+def _matched(cells: dict, ours: str, other: str) -> float:
+    """RMSE ratio of ``ours`` to ``other`` over the samples both filled, pooled over folds."""
+    mine = cells.get(ours, {}).get("on_common", {}).get(other)
+    theirs = cells.get(other, {}).get("on_common", {}).get(ours)
+    if not mine or not theirs or not mine["count"] or theirs["sum_sq"] <= 0:
+        return float("nan")
+    return float(np.sqrt(mine["sum_sq"] / theirs["sum_sq"]))
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--data", default="cmu41", choices=("cmu41", "gait_pig"))
@@ -107,6 +116,7 @@ def main() -> int:
     folds = dict(sorted(folds.items())[:: args.subjects])
     pooled: dict = defaultdict(lambda: defaultdict(lambda: [0.0, 0, 0]))
     calibration: dict = defaultdict(lambda: [0, 0, 0])
+    common: dict = defaultdict(lambda: [0.0, 0])  # (scenario, method, other): sum sq, count on shared samples
     order: list[str] = []
     seconds: dict = defaultdict(float)
     for subject, held in sorted(folds.items()):
@@ -136,6 +146,10 @@ def main() -> int:
                     if "calibration" in cell:
                         for i, v in enumerate(cell["calibration"]["counts"]):
                             calibration[(method, f"{group}/{label}")][i] += v
+                    for other, c in cell.get("on_common", {}).items():
+                        shared = common[(f"{group}/{label}", method, other)]
+                        shared[0] += sum(c["sum_sq_per_seed"])
+                        shared[1] += sum(c["count_per_seed"])
                     acc = pooled[(group, label)][method]
                     acc[0] += sum(cell["sum_sq_per_seed"])
                     acc[1] += sum(cell["filled_per_seed"])
@@ -147,6 +161,8 @@ def main() -> int:
         }
         for (g, lab), cells in pooled.items()
     }
+    for (label, method, other), (sum_sq, count) in common.items():
+        table[label][method].setdefault("on_common", {})[other] = {"sum_sq": sum_sq, "count": count}
     labels = list(table)
     print(
         f"{args.data}: LOSO over {len(folds)} of {n_subjects} subjects, seeds {args.seeds}, "
@@ -163,6 +179,14 @@ def main() -> int:
                 text += f" ({c['filled_share']:.0%})"
             cells.append(text)
         print(f"| {method} | " + " | ".join(cells) + " |")
+    if "adaptive" in order and len(order) > 1:
+        print("\nadaptive / each other method on the samples both fill (max over the peers, then each)")
+        peers = [m for m in order if m != "adaptive" and m not in VARIANTS]
+        rows = {m: [_matched(table[lab], "adaptive", m) for lab in labels] for m in peers}
+        columns = [[r[i] for r in rows.values() if np.isfinite(r[i])] for i in range(len(labels))]
+        worst = [max(c, default=float("nan")) for c in columns]
+        for name, values in [("worst peer", worst), *rows.items()]:
+            print(f"| {name} | " + " | ".join("n/a" if not np.isfinite(v) else f"{v:.2f}" for v in values) + " |")
     print("\nfill time, s (all scenarios and folds): " + ", ".join(f"{m} {seconds[m]:.1f}" for m in order))
     calibrated = [m for m in order if any(k[0] == m for k in calibration)]
     if calibrated:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.evaluation.scoring import Scenario, evaluate, scenarios
+from mocap_core.evaluation.scoring import Scenario, evaluate, matched_ratio, scenarios
 from mocap_core.result import FillResult
 from mocap_fill.cli import main
 from tests.conftest import SAMPLES
@@ -46,6 +46,33 @@ def test_rmse_of_truth_is_zero_and_of_an_offset_is_the_offset(sample_takes):
     assert cell["truth"]["rmse_mm"] == 0.0
     assert cell["off"]["rmse_mm"] == pytest.approx(12.0)
     assert cell["off"]["filled_share"] == 1.0
+
+
+class _HardMarkerZero:
+    """Truth plus ``easy`` mm on x, and on marker 0 plus ``hard`` mm (None: left unfilled)."""
+
+    def __init__(self, truth, easy, hard):
+        self.truth, self.easy, self.hard = truth, easy, hard
+
+    def fill(self, take):
+        est = self.truth.positions + np.array([self.easy, 0.0, 0.0])
+        est[:, 0] = np.nan if self.hard is None else self.truth.positions[:, 0] + np.array([self.hard, 0.0, 0.0])
+        est = np.where(take.observed[..., None], take.positions, est)
+        filled = ~take.observed & ~np.isnan(est[..., 0])
+        return FillResult(take.with_positions(est), filled, ~take.observed & ~filled, "hard-marker")
+
+
+def test_matched_ratio_compares_on_the_samples_both_filled(sample_takes):
+    take = sample_takes["85_02.c3d"]
+    methods = {"fills all": _HardMarkerZero(take, 4.0, 40.0), "skips marker 0": _HardMarkerZero(take, 6.0, None)}
+    out = evaluate([take], methods, missing=[41], seeds=[0, 1], n_jobs=1)
+    cells = out["scenarios"]["protocol"]["N=41"]
+    # pooled over what each filled, the method that skips the hard marker looks better ...
+    assert cells["fills all"]["rmse_mm"] > cells["skips marker 0"]["rmse_mm"] == pytest.approx(6.0)
+    assert cells["skips marker 0"]["filled_share"] < 1.0
+    # ... on the samples both filled, it is not
+    assert matched_ratio(cells, "fills all", "skips marker 0") == pytest.approx(4.0 / 6.0)
+    assert matched_ratio(cells, "skips marker 0", "fills all") == pytest.approx(6.0 / 4.0)
 
 
 def test_parallel_evaluation_gives_the_same_numbers(sample_takes, liu_model_small):
@@ -126,6 +153,8 @@ def test_evaluate_command_writes_the_report(tmp_path, capsys):
     assert set(results["stage_ms_per_frame"]) == {"N=5", "N=10"}
     text = (report / "report.md").read_text()
     assert text.index("| method |") < text.index("![") < text.index("## Protocol")
+    matched = text[text.index("## adaptive against each method on the samples both fill") :]
+    assert "| trial-pca | " in matched and "| kalman | " in matched
     for png in ("rmse_vs_missing.png", "per_frame_error.png", "trajectory.png"):
         assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "report.md" in capsys.readouterr().out

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mocap_core.evaluation.scoring import matched_ratio
 from mocap_core.io.files import atomic_write
 
 
@@ -41,6 +42,20 @@ def _table(rows: dict[str, dict[str, dict]], methods: list[str], with_spread: bo
                 text += f" ({cell['filled_share']:.1%} filled)"
             cells.append(text)
         lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _matched_table(scenarios: dict[str, dict], methods: list[str], ours: str) -> list[str]:
+    """Per scenario, ``ours``' RMSE over each other method's on the samples both filled."""
+    rows = {label: cells for group in scenarios.values() for label, cells in group.items()}
+    labels = list(rows)
+    lines = ["| against | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    for other in (m for m in methods if m != ours):
+        cells = []
+        for label in labels:
+            ratio = matched_ratio(rows[label], ours, other) if other in rows[label] else float("nan")
+            cells.append("n/a" if not np.isfinite(ratio) else f"{ratio:.2f}")
+        lines.append(f"| {other} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -134,6 +149,17 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
     md += _table(sc["protocol"], methods)
     md += ["", "## Spline scenarios, long gaps, one 2-s gap per marker and short gaps", ""]
     md += _table({**sc["S1"], **sc["S2"], **sc["long"], **sc.get("single", {}), **sc.get("short", {})}, methods)
+    if ours in methods and len(methods) > 1:
+        md += [
+            "",
+            f"## {ours} against each method on the samples both fill",
+            "",
+            f"RMSE of {ours} over the other method's RMSE, both over the same samples (the ones both filled), "
+            "pooled over seeds: below 1, ours is better. A method that leaves the hardest samples unfilled gets "
+            "no credit for it here.",
+            "",
+        ]
+        md += _matched_table(sc, methods, ours)
     if results.get("stage_ms_per_frame"):
         md += [
             "",

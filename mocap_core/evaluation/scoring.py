@@ -76,6 +76,16 @@ def scored_errors(truth: np.ndarray, estimate: np.ndarray, scored: np.ndarray) -
     return float(sq.sum()), int(filled.sum()), int(scored.sum())
 
 
+def matched_ratio(cells: Mapping[str, dict], ours: str, other: str) -> float:
+    """RMSE of ``ours`` over that of ``other`` on the samples both filled (pooled over seeds):
+    a method that leaves the hardest samples unfilled is not rewarded for it. NaN when they
+    share no sample."""
+    mine, theirs = cells[ours].get("on_common", {}).get(other), cells[other].get("on_common", {}).get(ours)
+    if not mine or not theirs or not sum(mine["count_per_seed"]) or sum(theirs["sum_sq_per_seed"]) <= 0:
+        return float("nan")
+    return float(np.sqrt(sum(mine["sum_sq_per_seed"]) / sum(theirs["sum_sq_per_seed"])))
+
+
 def _summary(per_seed: list[tuple[float, int, int]]) -> dict:
     rmse = [float(np.sqrt(s / f)) if f else float("nan") for s, f, _ in per_seed]
     filled = sum(f for _, f, _ in per_seed)
@@ -118,7 +128,8 @@ def evaluate(
     results: dict = {"scenarios": {}, "fill_seconds": {m: 0.0 for m in methods}, "frames_filled": 0}
     per_method: dict[str, dict[str, list]] = {}
     calib: dict[str, dict[str, list[int]]] = {}
-    for number, ((scenario, _seed), (totals, cell_calib, seconds, frames)) in enumerate(
+    common_sums: dict[str, dict[str, dict[str, list]]] = {}
+    for number, ((scenario, _seed), (totals, cell_calib, seconds, frames, common)) in enumerate(
         zip(jobs, cells_out, strict=True), 1
     ):
         if progress and number % len(seeds) == 0:
@@ -127,6 +138,10 @@ def evaluate(
         for name in methods:
             per_method.setdefault(key, {}).setdefault(name, []).append(tuple(totals[name]))
             results["fill_seconds"][name] += seconds[name]
+            for other, (sum_sq, count) in common[name].items():
+                acc = common_sums.setdefault(key, {}).setdefault(name, {}).setdefault(other, [[], []])
+                acc[0].append(sum_sq)
+                acc[1].append(count)
         for name, counts in cell_calib.items():
             acc = calib.setdefault(key, {}).setdefault(name, [0, 0, 0])
             for i, value in enumerate(counts):
@@ -135,6 +150,10 @@ def evaluate(
     for scenario in plan:
         key = f"{scenario.group}/{scenario.label}"
         cells = {name: _summary(values) for name, values in per_method[key].items()}
+        for name, others in common_sums.get(key, {}).items():
+            cells[name]["on_common"] = {
+                other: {"sum_sq_per_seed": sums, "count_per_seed": counts} for other, (sums, counts) in others.items()
+            }
         for name, (within1, within2, count) in calib.get(key, {}).items():
             if count == 0:
                 continue
@@ -150,14 +169,17 @@ def evaluate(
 
 def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mapping[str, object]):
     """One scenario and seed over every take: per method (sum sq, filled, scored), calibration
-    counts, fill seconds; and the frames filled."""
+    counts, fill seconds, the frames filled; and per ordered pair of methods (a, b), a's sum
+    of squared errors and the count over the samples both filled."""
     totals = {m: [0.0, 0, 0] for m in methods}
+    common = {a: {b: [0.0, 0] for b in methods if b != a} for a in methods}
     calib: dict[str, list[int]] = {}
     seconds = {m: 0.0 for m in methods}
     frames = 0
     for take in takes:
         mask = scenario.mask(take, seed)
         gapped = take.with_missing(mask)
+        filled, squared = {}, {}
         for name, method in methods.items():
             t0 = time.perf_counter()
             result = method.fill(gapped)
@@ -167,8 +189,15 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
                 _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
             for i, value in enumerate(scored_errors(take.positions, estimate, mask)):
                 totals[name][i] += value
+            filled[name] = mask & ~np.isnan(estimate[..., 0])
+            squared[name] = ((estimate - take.positions) ** 2).sum(axis=-1)
+        for a, others in common.items():
+            for b, acc in others.items():
+                both = filled[a] & filled[b]
+                acc[0] += float(squared[a][both].sum())
+                acc[1] += int(both.sum())
         frames += take.n_frames
-    return totals, calib, seconds, frames
+    return totals, calib, seconds, frames, common
 
 
 def _add_calibration(calib: dict, name: str, truth, estimate, std_mm, scored) -> None:
