@@ -30,7 +30,8 @@ the take itself; spline for very short gaps; a standard deviation for every fill
    (default off): self-validation on every k-th frame of a longer take, at most that many, which is faster.
    Markers the take never shows get an error model of their own, by hiding for the whole take the seen
    marker nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an
-   estimate.
+   estimate. ``n_threads``: the validation and the real pass overlap on helper threads (fills identical
+   for any count; ``fillers.adaptive_pass``).
 7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
 
 The switches above and ``use_take_statistics``, ``border_correction``, ``self_validation``, ``error_guides``
@@ -39,17 +40,19 @@ are measured one by one by benchmarks/ablation.py."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from concurrent.futures import Executor
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from mocap_core.fillers.adaptive_pass import DeferredExecutor, InlineExecutor, PendingPass, executor_for
 from mocap_core.fillers.body_space import BodyPoseFiller
-from mocap_core.fillers.interpolation import SplineInterpolationFiller
+from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
 from mocap_core.kernels.calibration import fit_error_model
-from mocap_core.kernels.continuity import bridge_factor, correct_borders, short_gap_mask
+from mocap_core.kernels.continuity import bridge_factor, correct_borders
 from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask, validation_rows
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.precision import fit_gaussian_map
@@ -95,6 +98,7 @@ class AdaptiveFiller(BodyPoseFiller):
         validation_frames: int | None = None,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
+        n_threads: int = 2,
     ):
         self.prior_model = prior_model
         self.prior_frames = prior_frames
@@ -126,6 +130,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.validation_frames = validation_frames
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
+        self.n_threads = n_threads
 
     def fit(self, takes: Sequence[Take] = ()) -> AdaptiveFiller:
         """Learn the body space and prior from ``takes``, or, with a fitted ``prior_model``
@@ -156,7 +161,7 @@ class AdaptiveFiller(BodyPoseFiller):
         # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
         with threadpool_limits(limits=1, user_api="blas"):
             world, std = self._combined(take)
-        world = self._short_gaps_by_spline(take, world)
+        world = spline_on_short_gaps(take, world, self.short_gap_s * take.frame_rate)
         result = merge_estimate(take, world, self.method)
         std = np.where(result.filled, std, np.nan)
         if self.max_std_mm is not None:
@@ -167,53 +172,47 @@ class AdaptiveFiller(BodyPoseFiller):
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
     def _estimators(self, take: Take, spread, start=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
-        """(K, frames, markers, 3) estimates of every missing sample by each estimator in
-        ``self._members()`` order (NaN where one has none), (K, frames, markers) each one's
-        per-sample guide to its error variance (NaN = none), the Gaussian's model std
-        (frames, markers) and its fitted pose model (EM from ``start`` if given, see ``_estimate``)."""
+        """Every member's estimates on ``take`` at once, see ``_start_pass``."""
+        return self._collect(self._start_pass(take, spread, InlineExecutor(), start))
+
+    def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None) -> PendingPass:
+        """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``
+        if given, see ``_estimate``) and the affine member here, the take-only PCA on ``pool``,
+        rigid bridging and the prior's estimate on ``side`` (default ``pool``)."""
+        members, others, side = self._members(), {}, side or pool
+        if "rigid" in members:
+            step = max(1, round(self.rigid_step_s * take.frame_rate))
+            others["rigid"] = side.submit(rigid_bridge, take.positions, self.n_donors, spread=spread, step=step)
+        if "prior" in members:  # the trained model's estimate, without a guide
+            others["prior"] = side.submit(lambda: (self.prior_model.as_global_pca().fill(take).take.positions, None))
         world, std, model = self._gaussian_world(take, start)
-        out, guide = [world], [std**2]
-        no_guide = np.full(take.observed.shape, np.nan)
-        for member in self._members()[1:]:
-            if member == "affine":
-                estimate, member_guide = np.full(take.positions.shape, np.nan), no_guide
-                if model is not None:
-                    estimate, member_guide = barycentric_fill(
-                        take.positions, model, self.barycentric_donors, spread=spread
-                    )
-            elif member == "rigid":
-                step = max(1, round(self.rigid_step_s * take.frame_rate))
-                estimate, member_guide = rigid_bridge(take.positions, n_donors=self.n_donors, spread=spread, step=step)
-            elif member == "prior":  # the trained model's estimate, without a guide
-                estimate, member_guide = self.prior_model.as_global_pca().fill(take).take.positions, no_guide
-            else:  # the take-only PCA, its iterations started from the Gaussian's estimate
-                pca = TrialPCAFiller(
-                    n_iterations=self.take_pca_iterations, fallback_min_weight=self.take_pca_min_weight
-                )
-                estimate, member_guide = pca.fill(take, start=world).take.positions, no_guide
-            out.append(np.where(take.observed[..., None], np.nan, estimate))
-            guide.append(member_guide)
-        guide = np.stack(guide) if self.error_guides else np.full((len(out), *take.observed.shape), np.nan)
-        return np.stack(out), guide, std, model
+        if "take-pca" in members:  # the take-only PCA, its iterations started from the Gaussian's estimate
+            pca = TrialPCAFiller(n_iterations=self.take_pca_iterations, fallback_min_weight=self.take_pca_min_weight)
+            others["take-pca"] = pool.submit(lambda: (pca.fill(take, start=world).take.positions, None))
+        if "affine" in members:
+            fill = (np.full(take.positions.shape, np.nan), None)
+            if model is not None:
+                fill = barycentric_fill(take.positions, model, self.barycentric_donors, spread=spread)
+            others["affine"] = InlineExecutor().submit(lambda: fill)
+        return PendingPass(take, world, std, model, [others[m] for m in members[1:]])
+
+    def _collect(self, pending: PendingPass) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+        """``pending``'s estimates, guides (all NaN without ``error_guides``), std and model."""
+        estimates, guide, std, model = pending.result()
+        return estimates, guide if self.error_guides else np.full(guide.shape, np.nan), std, model
 
     def _members(self) -> list[str]:
         """The estimators switched on, the Gaussian first."""
-        members = ["gaussian"]
-        if self.barycentric_estimator:
-            members.append("affine")
-        if self.rigid_bridging:
-            members.append("rigid")
-        if self.prior_estimator and hasattr(self.prior_model, "as_global_pca"):
-            members.append("prior")
-        if self.take_pca_estimator:
-            members.append("take-pca")
-        return members
+        prior = self.prior_estimator and hasattr(self.prior_model, "as_global_pca")
+        switches = ("affine", self.barycentric_estimator), ("rigid", self.rigid_bridging), ("prior", prior)
+        return ["gaussian", *(name for name, on in (*switches, ("take-pca", self.take_pca_estimator)) if on)]
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
         spread = distance_spread(take.positions) if self.rigid_bridging or self.barycentric_estimator else None
         members = self._members()
         if not (self.self_validation and len(members) > 1):
-            estimates, _, std, _ = self._estimators(take, spread)
+            with executor_for(self.n_threads) as pool:
+                estimates, _, std, _ = self._collect(self._start_pass(take, spread, pool))
             world = estimates[0]
             if "rigid" in members:  # rigid bridging, where it has an estimate, overrides the Gaussian
                 world = np.where(np.isnan(rigid := estimates[members.index("rigid")]), world, rigid)
@@ -230,12 +229,21 @@ class AdaptiveFiller(BodyPoseFiller):
             observed = check.observed
             probes, probed = gap_probes(observed, observed & ~hidden, distance, min_frames, share, real_gaps[rows])
             hidden = hidden | probes
-        errors_model, model, factors = self._validated(check, hidden, spread, probed, int(real_gaps.max()) + 1)
-        estimates, guide, std, _ = self._estimators(take, spread, model)
         unseen = ~take.observed.any(axis=0)
-        unseen_model = errors_model
-        if unseen.any() and (~unseen).sum() > self.min_observed_markers:
-            unseen_model = self._validated(check, unseen_proxies(check.observed, distance), spread)[0] or errors_model
+        with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
+            checked = self._start_pass(check.with_missing(hidden), spread, pool)
+            proxies = unseen_proxies(check.observed, distance) if unseen.any() else None
+            proxied = None
+            if proxies is not None and (~unseen).sum() > self.min_observed_markers:
+                proxied = self._start_pass(check.with_missing(proxies), spread, pool)
+            # this thread makes its other members when collecting them, while the helpers finish
+            real = self._start_pass(take, spread, pool, checked.model, side=DeferredExecutor())
+            n_gaps = int(real_gaps.max()) + 1
+            errors_model, factors = self._validated(check, hidden, checked, probed, n_gaps)
+            unseen_model = errors_model
+            if proxied is not None:
+                unseen_model = self._validated(check, proxies, proxied)[0] or errors_model
+            estimates, guide, std, _ = self._collect(real)
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
@@ -250,15 +258,14 @@ class AdaptiveFiller(BodyPoseFiller):
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
-    def _validated(self, take: Take, hidden: np.ndarray, spread, probed=None, n_gaps: int = 0):
-        """The estimators' error model measured on ``hidden`` observed samples of ``take``
-        (None without any), the pose model fitted to the take without them, and, with
-        ``probed`` (see ``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real gaps."""
-        check = take.with_missing(hidden)
-        checked, checked_guide, _, model = self._estimators(check, spread)
+    def _validated(self, take: Take, hidden: np.ndarray, checked: PendingPass, probed=None, n_gaps: int = 0):
+        """The estimators' error model measured on ``hidden`` observed samples of ``take``, filled
+        by the pass ``checked`` (None without any), and, with ``probed`` (see
+        ``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real gaps."""
+        estimates, checked_guide, _, _ = self._collect(checked)
         t, i = np.nonzero(hidden)
-        errors = checked[:, t, i] - take.positions[t, i]
-        bins = distance_bins(check.observed, take.frame_rate)[t, i]
+        errors = estimates[:, t, i] - take.positions[t, i]
+        bins = distance_bins(checked.take.observed, take.frame_rate)[t, i]
         runs, guide = gap_ids(hidden)[t, i], checked_guide[:, t, i]
         prior_gaps = self.validation_prior_gaps
         calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
@@ -266,10 +273,10 @@ class AdaptiveFiller(BodyPoseFiller):
             errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration, calibrated, self.spread_guide
         )
         if probed is None or errors_model is None:
-            return errors_model, model, None
+            return errors_model, None
         p = probed[t, i] >= 0
         args = errors[:, p], bins[p], i[p], guide[:, p], probed[t, i][p], n_gaps, self.probe_prior_gaps
-        return errors_model, model, gap_factors(errors_model, *args)
+        return errors_model, gap_factors(errors_model, *args)
 
     def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""
@@ -290,10 +297,3 @@ class AdaptiveFiller(BodyPoseFiller):
         if self.border_correction:
             std = std * np.sqrt(bridge_factor(take.observed, self.residual_time_s * take.frame_rate))
         return world, std, model
-
-    def _short_gaps_by_spline(self, take: Take, world: np.ndarray) -> np.ndarray:
-        short = short_gap_mask(take.observed, self.short_gap_s * take.frame_rate)
-        if not short.any():
-            return world
-        spline = SplineInterpolationFiller().fill(take).take.positions
-        return np.where(short[..., None], spline, world)

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from sklearn.base import BaseEstimator
 
+from mocap_core.kernels.continuity import short_gap_mask
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take, gap_runs
 
@@ -78,3 +79,13 @@ class SplineInterpolationFiller(_InterpolationFiller):
         if inside.any():
             out[inside] = CubicSpline(t, values, axis=0)(query[inside])
         return out
+
+
+def spline_on_short_gaps(take: Take, estimate: np.ndarray, max_gap_frames: float) -> np.ndarray:
+    """``estimate`` (frames, markers, 3) with the gaps of at most ``max_gap_frames`` frames
+    filled by cubic spline instead, which wins on very short gaps."""
+    short = short_gap_mask(take.observed, max_gap_frames)
+    if not short.any():
+        return estimate
+    spline = SplineInterpolationFiller().fill(take).take.positions
+    return np.where(short[..., None], spline, estimate)

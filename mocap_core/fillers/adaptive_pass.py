@@ -1,0 +1,83 @@
+"""One pass of the adaptive filler's estimators over a take, started on the calling thread and
+collected later, so that the validation pass and the real pass overlap on a helper thread.
+
+The Gaussian (whose model the next pass starts from) and the affine member run where the pass
+is started; rigid bridging, the trained prior's estimate and the take-only PCA go to the
+executor. With ``InlineExecutor`` everything runs at once on the calling thread, in the same
+order of results: the members are independent, so the fills are identical either way."""
+
+from __future__ import annotations
+
+from concurrent.futures import Executor, Future
+from dataclasses import dataclass
+
+import numpy as np
+
+from mocap_core.take import Take
+
+
+class InlineExecutor(Executor):
+    """Runs each submitted call at once on the calling thread."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except BaseException as error:  # re-raised by result(), as from a thread
+            future.set_exception(error)
+        return future
+
+
+class _Deferred(Future):
+    def __init__(self, call):
+        super().__init__()
+        self._call = call
+
+    def result(self, timeout=None):
+        if not self.done():
+            try:
+                self.set_result(self._call())
+            except BaseException as error:
+                self.set_exception(error)
+        return super().result(timeout)
+
+
+class DeferredExecutor(Executor):
+    """Runs each submitted call on the thread that first asks for its result."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        return _Deferred(lambda: fn(*args, **kwargs))
+
+
+def executor_for(n_threads: int) -> Executor:
+    """A pool of ``n_threads - 1`` helper threads beside the calling one, or inline for 1."""
+    if n_threads < 1:
+        raise ValueError(f"n_threads must be at least 1, got {n_threads}")
+    if n_threads == 1:
+        return InlineExecutor()
+    from concurrent.futures import ThreadPoolExecutor
+
+    return ThreadPoolExecutor(max_workers=n_threads - 1, thread_name_prefix="adaptive")
+
+
+@dataclass
+class PendingPass:
+    """A started pass: the Gaussian's estimate, std and model now, every other member's
+    (estimate, guide or None) as a future, in the filler's member order."""
+
+    take: Take
+    world: np.ndarray  # (frames, markers, 3) the Gaussian's estimate, NaN where observed
+    std: np.ndarray  # (frames, markers) its model std
+    model: object  # its fitted pose model (None where no frame had enough markers)
+    others: list[Future]
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+        """(K, frames, markers, 3) estimates of the missing samples (NaN where a member has
+        none), (K, frames, markers) guides (NaN = none), the Gaussian's std and model."""
+        observed = self.take.observed
+        out, guide = [self.world], [self.std**2]
+        for future in self.others:
+            estimate, member_guide = future.result()
+            out.append(np.where(observed[..., None], np.nan, estimate))
+            guide.append(np.full(observed.shape, np.nan) if member_guide is None else member_guide)
+        return np.stack(out), np.stack(guide), self.std, self.model
