@@ -79,8 +79,11 @@ def fill_by_take_pca(
     slot = np.full((len(kinds), len(todo)), -1)
     for j, hidden in enumerate(slots):
         slot[j, hidden] = np.arange(len(hidden))
+    # every pattern's (d, 3 x its hidden markers) map, row-major in one buffer: one write per marker
+    width = 3 * np.array([len(hidden) for hidden in slots])
+    base = np.concatenate([[0], np.cumsum(d * width)])
     for _ in range(n_iterations):
-        centroid = est.mean(axis=1)
+        centroid = np.einsum("fmc->fc", est) / est.shape[1]
         y = (est - centroid[:, None]).reshape(n, -1)
         if few:
             kind_sum = np.stack([y[rows].sum(axis=0) for _, rows in groups])
@@ -90,9 +93,8 @@ def fill_by_take_pca(
         else:
             total, gram = y.sum(axis=0), y.T @ y
         new = est.copy()
-        pattern_maps = [np.zeros((d, 3 * len(hidden))) for hidden in slots]
-        pattern_offsets = [np.zeros(3 * len(hidden)) for hidden in slots]
-        mapped = [np.zeros(len(hidden), dtype=bool) for hidden in slots]
+        map_buffer, offset_buffer = np.zeros(base[-1]), np.zeros(int(width.sum()))
+        by_pattern = np.zeros(len(todo), dtype=bool)  # the markers mapped per pattern
         for at, i in enumerate(todo):
             hiding = np.flatnonzero(~kinds[:, i])  # the patterns that hide marker i
             count = n - n_missing[i]
@@ -122,11 +124,12 @@ def fill_by_take_pca(
             if len(hiding) <= MAX_PATTERN_LOOP:  # per pattern, a map from its seen coordinates
                 maps = seen_cols[:, :, None] * ((w[:, None] * u) @ gain) / (noise * w[own])
                 offsets = mean[own : own + 3] - mean @ maps  # (patterns, 3)
-                for p, j in enumerate(hiding):  # applied below, with the pattern's other markers
-                    at_j = slot[j, at]
-                    pattern_maps[j][cols, 3 * at_j : 3 * at_j + 3] = maps[p]
-                    pattern_offsets[j][3 * at_j : 3 * at_j + 3] = offsets[p]
-                    mapped[j][at_j] = True
+                # applied below, with the pattern's other markers
+                column = 3 * slot[hiding, at][:, None] + np.arange(3)  # (patterns, 3) in each map
+                at_row = base[hiding][:, None, None] + cols[None, :, None] * width[hiding][:, None, None]
+                map_buffer[at_row + column[:, None, :]] = maps
+                offset_buffer[(base[hiding] // d)[:, None] + column] = offsets
+                by_pattern[at] = True
             else:  # many patterns: through the latent space, row by row
                 gap_rows = np.flatnonzero(~seen[:, i])
                 position = np.full(len(kinds), -1)
@@ -135,8 +138,11 @@ def fill_by_take_pca(
                 z = np.einsum("rk,rkj->rj", proj, gain[position[kind[gap_rows]]]) / noise
                 new[gap_rows, i] = mean[own : own + 3] + z / w[own] + centroid[gap_rows]
         for j, (_, rows) in enumerate(groups):
-            if mapped[j].any():
-                z = (y[rows] @ pattern_maps[j] + pattern_offsets[j]).reshape(len(rows), -1, 3)
-                new[np.ix_(rows, todo[slots[j][mapped[j]]])] = z[:, mapped[j]] + centroid[rows, None]
+            mapped = by_pattern[slots[j]]
+            if mapped.any():
+                pattern_map = map_buffer[base[j] : base[j + 1]].reshape(d, width[j])
+                pattern_offset = offset_buffer[base[j] // d : base[j + 1] // d]
+                z = (y[rows] @ pattern_map + pattern_offset).reshape(len(rows), -1, 3)
+                new[np.ix_(rows, todo[slots[j][mapped]])] = z[:, mapped] + centroid[rows, None]
         est = new
     out[:, todo] = est[:, todo]
