@@ -93,3 +93,31 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     direct = (a @ b) / np.sqrt((a @ a) * (b @ b))
     assert abs(corr[0, 1] - 0.99 * direct) < 0.02, (corr[0, 1], direct)
     assert corr[0, 2] == 0.0 and corr[1, 2] == 0.0
+
+
+def test_members_restricted_to_the_wanted_gaps_give_the_same_estimates_there(liu_model_small, sample_takes):
+    """A validation pass needs estimates only at its hidden samples: the affine and rigid
+    members skip the other gaps and give exactly the same estimates on the wanted ones."""
+    from mocap_core.evaluation.protocol import window_gaps
+    from mocap_core.kernels.ensemble import validation_mask
+    from mocap_core.kernels.rigid import distance_spread, rigid_bridge
+
+    take = sample_takes["85_02.c3d"]
+    gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 8, 120, 0) & take.observed)
+    hidden = validation_mask(gapped.observed)
+    check = gapped.with_missing(hidden)
+    spread = distance_spread(gapped.positions)
+    model = liu_model_small.body_space_.pose_prior
+    wanted_gap_samples = 0
+    for member in (
+        lambda **kw: barycentric_fill(check.positions, model, 6, spread=spread, **kw),
+        lambda **kw: rigid_bridge(check.positions, 6, spread=spread, step=4, **kw),
+    ):
+        (full, full_guide), (part, part_guide) = member(), member(wanted=hidden)
+        np.testing.assert_array_equal(part[hidden], full[hidden])
+        np.testing.assert_array_equal(part_guide[hidden], full_guide[hidden])
+        assert np.isfinite(part[hidden]).mean() > 0.9
+        skipped = ~check.observed & np.isnan(part[..., 0]) & ~np.isnan(full[..., 0])
+        assert skipped.sum() > hidden.sum() // 2  # real gaps away from any hidden sample
+        wanted_gap_samples += int((~np.isnan(part[..., 0]) & ~hidden).sum())
+    assert wanted_gap_samples > 0  # the rest of a real gap that a hidden run joins is still bridged

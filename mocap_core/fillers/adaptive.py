@@ -175,14 +175,15 @@ class AdaptiveFiller(BodyPoseFiller):
         """Every member's estimates on ``take`` at once, see ``_start_pass``."""
         return self._collect(self._start_pass(take, spread, InlineExecutor(), start))
 
-    def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None) -> PendingPass:
-        """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``
-        if given, see ``_estimate``) and the affine member here, the take-only PCA on ``pool``,
-        rigid bridging and the prior's estimate on ``side`` (default ``pool``)."""
+    def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
+        """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``, see
+        ``_estimate``) and the affine member here, the take-only PCA on ``pool``, rigid bridging and the
+        prior on ``side`` (default ``pool``); affine and rigid only for gaps with a ``wanted`` sample."""
         members, others, side = self._members(), {}, side or pool
         if "rigid" in members:
             step = max(1, round(self.rigid_step_s * take.frame_rate))
-            others["rigid"] = side.submit(rigid_bridge, take.positions, self.n_donors, spread=spread, step=step)
+            kw = dict(spread=spread, step=step, wanted=wanted)
+            others["rigid"] = side.submit(rigid_bridge, take.positions, self.n_donors, **kw)
         if "prior" in members:  # the trained model's estimate, without a guide
             others["prior"] = side.submit(lambda: (self.prior_model.as_global_pca().fill(take).take.positions, None))
         world, std, model = self._gaussian_world(take, start)
@@ -192,7 +193,7 @@ class AdaptiveFiller(BodyPoseFiller):
         if "affine" in members:
             fill = (np.full(take.positions.shape, np.nan), None)
             if model is not None:
-                fill = barycentric_fill(take.positions, model, self.barycentric_donors, spread=spread)
+                fill = barycentric_fill(take.positions, model, self.barycentric_donors, spread=spread, wanted=wanted)
             others["affine"] = InlineExecutor().submit(lambda: fill)
         return PendingPass(take, world, std, model, [others[m] for m in members[1:]])
 
@@ -231,11 +232,11 @@ class AdaptiveFiller(BodyPoseFiller):
             hidden = hidden | probes
         unseen = ~take.observed.any(axis=0)
         with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
-            checked = self._start_pass(check.with_missing(hidden), spread, pool)
+            checked = self._start_pass(check.with_missing(hidden), spread, pool, wanted=hidden)
             proxies = unseen_proxies(check.observed, distance) if unseen.any() else None
             proxied = None
             if proxies is not None and (~unseen).sum() > self.min_observed_markers:
-                proxied = self._start_pass(check.with_missing(proxies), spread, pool)
+                proxied = self._start_pass(check.with_missing(proxies), spread, pool, wanted=proxies)
             # this thread makes its other members when collecting them, while the helpers finish
             real = self._start_pass(take, spread, pool, checked.model, side=DeferredExecutor())
             n_gaps = int(real_gaps.max()) + 1

@@ -51,9 +51,12 @@ def barycentric_fill(
     n_donors: int = 6,
     ridge: float = 1e-3,
     spread: np.ndarray | None = None,
+    wanted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(frames, markers, 3) estimates of every missing sample (NaN where observed or with too
-    few seen donors) and (frames, markers) the model's per-axis error variance of each.
+    few seen donors) and (frames, markers) the model's per-axis error variance of each; with
+    ``wanted`` (frames, markers), only for the missing patterns and markers that hold one of
+    these samples.
 
     Donors: the markers nearest under the model, or, given ``spread`` (m, m) (the take's
     distance spread, NaN where unknown), the most rigid partners first and the nearest after."""
@@ -69,7 +72,7 @@ def barycentric_fill(
     variance = np.full((n, m), np.nan)
     cache: dict[tuple[int, tuple[int, ...]], tuple[np.ndarray, float]] = {}
     for seen, rows in pattern_groups(~observed):
-        for i in np.flatnonzero(~seen):
+        for i in np.flatnonzero(~seen if wanted is None else ~seen & wanted[rows].any(axis=0)):
             candidates = ranking[i][seen[ranking[i]]]
             if len(candidates) < 4:
                 continue

@@ -118,6 +118,7 @@ def rigid_bridge(
     noise_mm: float = 1.0,
     spread: np.ndarray | None = None,
     step: int = 1,
+    wanted: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(frames, markers, 3) rigid-body estimate of every missing sample (NaN elsewhere and
     where no estimate can be made), and (frames, markers) the donors' mean squared residual
@@ -125,7 +126,8 @@ def rigid_bridge(
     the estimate's error variance). ``positions`` has NaN where missing; ``spread`` is
     ``distance_spread`` of the take (computed here if not given). With ``step`` > 1 the fit is
     made at every ``step``-th frame of each gap and at its last frame, and interpolated
-    linearly in between (the motion of a segment is smooth over a few frames)."""
+    linearly in between (the motion of a segment is smooth over a few frames). ``wanted``
+    (frames, markers): estimate only the gaps holding one of these samples (the others NaN)."""
     m = positions.shape[1]
     observed = ~np.isnan(positions[:, :, 0])
     out = np.full_like(positions, np.nan)
@@ -139,6 +141,9 @@ def rigid_bridge(
     donors = np.argsort(rank, axis=1, kind="stable")[:, :k]  # (m, k)
     donor_w = 1.0 / (np.take_along_axis(rank, donors, axis=1) ** 2 + noise_mm**2)  # 0 where never together
     last, following = nearest_observed(observed)
+    if wanted is not None:  # a gap is one marker's missing run after its last observed frame
+        gap_key = np.arange(m)[None, :] * (len(positions) + 1) + last + 1
+        missing &= np.isin(gap_key, gap_key[missing & wanted])
     t, i = np.nonzero(missing)
     start = last[t, i] + 1
     end = np.where(following[t, i] < 0, len(positions), following[t, i]) - 1
