@@ -4,6 +4,7 @@ from scipy.spatial.transform import Rotation
 from mocap_core import CMU41
 from mocap_core.evaluation.protocol import rmse_per_marker
 from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.adaptive_pass import InlineExecutor
 from mocap_core.kernels.barycentric import affine_weights, barycentric_fill, second_moments
 from mocap_core.kernels.precision import fit_gaussian_map
 
@@ -16,7 +17,7 @@ def _head_gap(take):
 
 def _take_model(filler, take):
     body, _, enough = filler._body_poses(take)
-    return fit_gaussian_map(body[enough], filler.body_space_.pose_prior, 1000.0)
+    return fit_gaussian_map(body[enough], filler.body_space_.pose_prior, 1000.0, n_iterations=20, accelerated=True)
 
 
 def test_weights_sum_to_one_and_fit_a_rigid_head_better_than_the_gaussian(liu_model_small, sample_takes):
@@ -84,7 +85,8 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     removed[:, CMU41.index("RTHI")] = True
     gapped = take.with_missing(removed & take.observed)
     filler = AdaptiveFiller(prior_model=liu_model_small, take_pca_estimator=False).fit()
-    estimates, _, _, _ = filler._estimators(gapped, distance_spread(gapped.positions))
+    pending = filler._start_pass(gapped, distance_spread(gapped.positions), InlineExecutor())
+    estimates, _, _, _ = filler._collect(pending)
     t, i = np.nonzero(removed & take.observed)
     errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()

@@ -60,3 +60,46 @@ def test_conditional_equals_the_covariance_form(sample_takes):
                 rtol=1e-6,
                 atol=1e-6,
             )
+
+
+def _log_posterior(data, model, prior, prior_frames, mean_prior_frames=1.0):
+    """The MAP objective EM climbs: the observed coordinates' log likelihood, pattern by
+    pattern, plus the conjugate prior's log density (up to constants)."""
+    total = 0.0
+    for observed, rows in pattern_groups(np.isnan(data)):
+        if not observed.any():
+            continue
+        x = data[np.ix_(rows, observed)] - model.mean[observed]
+        cov = model.covariance[np.ix_(observed, observed)]
+        _, logdet = np.linalg.slogdet(cov)
+        total -= 0.5 * (len(rows) * logdet + np.einsum("ij,ij->", x @ np.linalg.inv(cov), x))
+    _, logdet = np.linalg.slogdet(model.covariance)
+    precision = np.linalg.inv(model.covariance)
+    offset = model.mean - prior.mean
+    total -= 0.5 * (prior_frames + mean_prior_frames) * logdet
+    total -= 0.5 * prior_frames * np.trace(precision @ prior.covariance)
+    total -= 0.5 * mean_prior_frames * offset @ precision @ offset
+    return total
+
+
+def test_accelerated_em_climbs_the_map_objective_faster(sample_takes):
+    """Plain EM crawls along the covariance of markers seldom seen together; SQUAREM cycles
+    climb the same objective further in as many steps, and every step keeps the covariance
+    positive definite."""
+    train = complete_body_poses(sample_takes["02_05.c3d"])[0]
+    prior = GaussianModel(train.mean(axis=0), training_covariance(train))
+    poses = complete_body_poses(sample_takes["85_02.c3d"])[0]
+    mask = np.repeat(window_gaps(len(poses), 41, 15, 120, 0), 3, axis=1)
+    data = np.where(mask, np.nan, poses)
+
+    def objective(model):
+        return _log_posterior(data, model, prior, 300.0)
+
+    start = objective(prior)
+    plain = [objective(fit_gaussian_map(data, prior, 300.0, n_iterations=k)) for k in (1, 6, 12)]
+    assert start < plain[0] < plain[1] < plain[2]  # EM never descends
+    fast = fit_gaussian_map(data, prior, 300.0, n_iterations=12, accelerated=True)
+    assert np.all(np.linalg.eigvalsh(fast.covariance) > 0)
+    # beyond the first step (which gains most of all from the other subject's prior)
+    gain_fast, gain_plain = objective(fast) - plain[0], plain[2] - plain[0]
+    assert gain_fast > 1.15 * gain_plain, (gain_fast, gain_plain)

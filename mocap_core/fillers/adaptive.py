@@ -21,7 +21,8 @@ the take itself; spline for very short gaps; a standard deviation for every fill
 6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time,
    hides observed samples; the estimators' errors there, binned by distance from the gap borders, per marker
    and against each one's per-sample guide, give the minimum-variance combination weights and the calibrated
-   std. The take's EM starts from the validation take's model (``warm_em_iterations``). ``calibration``: how
+   std. The take's EM starts from the validation take's model (``warm_em_iterations``; ``accelerated_em``:
+   SQUAREM cycles, see ``kernels.precision``). ``calibration``: how
    the std is scaled, and ``spread_guide``, a per-gap factor from how much the estimators disagree, see
    ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``): while a marker is missing, its
    nearest seen marker (in the trained mean pose) is hidden too in the validation take (while frames keep at
@@ -70,7 +71,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self,
         prior_model: BodyPoseFiller | None = None,
         prior_frames: float = 1000.0,
-        n_em_iterations: int = 10,
+        n_em_iterations: int = 20,
         use_take_statistics: bool = True,
         border_correction: bool = True,
         border_max_missing_share: float = 0.3,
@@ -84,7 +85,8 @@ class AdaptiveFiller(BodyPoseFiller):
         validation_prior_gaps: float = 1.0,
         calibration: str = "geometric",
         spread_guide: bool = True,
-        warm_em_iterations: int = 10,
+        warm_em_iterations: int = 20,
+        accelerated_em: bool = True,
         error_guides: bool = True,
         prior_estimator: bool = True,
         take_pca_estimator: bool = True,
@@ -117,6 +119,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.calibration = calibration
         self.spread_guide = spread_guide
         self.warm_em_iterations = warm_em_iterations
+        self.accelerated_em = accelerated_em
         self.error_guides = error_guides
         self.prior_estimator = prior_estimator
         self.take_pca_estimator = take_pca_estimator
@@ -149,9 +152,8 @@ class AdaptiveFiller(BodyPoseFiller):
         model = self.body_space_.pose_prior
         if self.use_take_statistics:
             iterations = self.n_em_iterations if start is None else self.warm_em_iterations
-            model = fit_gaussian_map(
-                body, model, self.prior_frames, n_iterations=iterations, groups=groups, start=start
-            )
+            kw = dict(n_iterations=iterations, groups=groups, start=start, accelerated=self.accelerated_em)
+            model = fit_gaussian_map(body, model, self.prior_frames, **kw)
         completed, variance, _ = conditional(body, model, groups)
         return completed, variance, model
 
@@ -170,10 +172,6 @@ class AdaptiveFiller(BodyPoseFiller):
             result = merge_estimate(take, world, self.method)
             std = np.where(result.filled, std, np.nan)
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
-
-    def _estimators(self, take: Take, spread, start=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
-        """Every member's estimates on ``take`` at once, see ``_start_pass``."""
-        return self._collect(self._start_pass(take, spread, InlineExecutor(), start))
 
     def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
         """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``, see

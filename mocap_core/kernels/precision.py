@@ -75,11 +75,12 @@ def fit_gaussian_map(
     n_iterations: int = 10,
     groups=None,
     start: GaussianModel | None = None,
+    accelerated: bool = False,
 ) -> GaussianModel:
     """EM for the MAP Gaussian of ``data`` (NaN where missing) under a conjugate prior worth
     ``prior_frames`` frames of covariance and ``mean_prior_frames`` frames of mean, on
     per-pattern sufficient statistics (observed sums and scatter, fixed across iterations), from ``start``
-    (default: the prior)."""
+    (default: the prior); ``accelerated``: the ``n_iterations`` steps in SQUAREM cycles (``_squarem``)."""
     n, d = data.shape
     if groups is None:
         groups = pattern_groups(np.isnan(data))
@@ -98,7 +99,8 @@ def fit_gaussian_map(
     model = prior if start is None else start
     nothing_seen = [count for observed, count, _, _ in stats if not observed.any()]
     batches = _batches([item for item in stats if item[0].any()], d)
-    for _ in range(n_iterations):
+
+    def em_step(model: GaussianModel) -> GaussianModel:
         mu, cov = model.mean, model.covariance
         precision = precision_matrix(cov)
         total = base_total.copy()
@@ -113,5 +115,51 @@ def fit_gaussian_map(
         mean = (total + mean_prior_frames * prior.mean) / (n + mean_prior_frames)
         scatter = second - np.outer(mean, total) - np.outer(total, mean) + n * np.outer(mean, mean)
         covariance = (scatter + prior_frames * prior.covariance) / (n + prior_frames)
-        model = GaussianModel(mean=mean, covariance=0.5 * (covariance + covariance.T))
+        return GaussianModel(mean=mean, covariance=0.5 * (covariance + covariance.T))
+
+    if not accelerated:
+        for _ in range(n_iterations):
+            model = em_step(model)
+        return model
+    return _squarem(em_step, model, n_iterations)
+
+
+def _squarem(em_step, model: GaussianModel, n_steps: int) -> GaussianModel:
+    """``n_steps`` EM steps in cycles of three (Varadhan & Roland 2008, SQUAREM, scheme S3):
+    two steps, a step length from their differences, an extrapolation along them, and one
+    step from there; the step length is halved back towards the plain second step while the
+    extrapolated covariance is not positive definite."""
+    d = len(model.mean)
+
+    def flat(m: GaussianModel) -> np.ndarray:
+        return np.concatenate([m.mean, m.covariance.ravel()])
+
+    def unflat(x: np.ndarray) -> GaussianModel:
+        cov = x[d:].reshape(d, d)
+        return GaussianModel(mean=x[:d], covariance=0.5 * (cov + cov.T))
+
+    left = n_steps
+    while left >= 3:
+        first = em_step(model)
+        second = em_step(first)
+        x0, x1, x2 = flat(model), flat(first), flat(second)
+        r, v = x1 - x0, x2 - 2 * x1 + x0
+        alpha = -np.sqrt((r @ r) / max(float(v @ v), 1e-300))
+        alpha = min(alpha, -1.0)  # -1 is the plain second step
+        jumped = unflat(x0 - 2 * alpha * r + alpha**2 * v)
+        while alpha < -1.0 and not _positive_definite(jumped.covariance):
+            alpha = min((alpha - 1.0) / 2.0, -1.0)  # halfway back towards the second step
+            jumped = unflat(x0 - 2 * alpha * r + alpha**2 * v)
+        model = em_step(jumped)
+        left -= 3
+    for _ in range(left):
+        model = em_step(model)
     return model
+
+
+def _positive_definite(matrix: np.ndarray) -> bool:
+    try:
+        np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        return False
+    return True
