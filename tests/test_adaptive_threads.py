@@ -9,6 +9,7 @@ from mocap_core import CMU41
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.adaptive_pass import DeferredExecutor, InlineExecutor, executor_for
+from mocap_core.kernels.rigid import rigid_bridge
 
 
 def _gapped(take, n_missing, seed=0):
@@ -23,10 +24,11 @@ def test_threads_give_the_same_fill_and_std(liu_model_small, sample_takes):
     never_seen[:, CMU41.index("LTHI")] = True  # also the pass of the markers the take never shows
     for case in (gapped, gapped.with_missing(never_seen & gapped.observed)):
         one = AdaptiveFiller(prior_model=liu_model_small, n_threads=1).fill(case)
-        three = AdaptiveFiller(prior_model=liu_model_small, n_threads=3).fill(case)
-        np.testing.assert_array_equal(one.take.positions, three.take.positions)
-        np.testing.assert_array_equal(one.std_mm, three.std_mm)
         assert one.filled.sum() > 0
+        for n_threads in (2, 3):
+            more = AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fill(case)
+            np.testing.assert_array_equal(one.take.positions, more.take.positions)
+            np.testing.assert_array_equal(one.std_mm, more.std_mm)
 
 
 def test_executors_run_where_they_say():
@@ -50,5 +52,18 @@ def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_
     for n_threads in (1, 2):
         with pytest.raises(RuntimeError, match="rigid bridging failed"):
             AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fill(gapped)
+    # the real pass's rigid bridging runs deferred, on the calling thread, after the validation's
+    calls = []
+
+    def second_call_fails(*args, **kwargs):
+        calls.append(threading.get_ident())
+        if len(calls) == 2:
+            raise RuntimeError("the real pass's rigid bridging failed")
+        return rigid_bridge(*args, **kwargs)
+
+    monkeypatch.setattr(adaptive, "rigid_bridge", second_call_fails)
+    with pytest.raises(RuntimeError, match="real pass's rigid bridging failed"):
+        AdaptiveFiller(prior_model=liu_model_small, n_threads=2).fill(gapped)
+    assert calls[0] != threading.get_ident() and calls[1] == threading.get_ident()
     with pytest.raises(ValueError, match="n_threads"):
         AdaptiveFiller(prior_model=liu_model_small, n_threads=0).fill(gapped)

@@ -63,8 +63,9 @@ def test_conditional_equals_the_covariance_form(sample_takes):
 
 
 def _log_posterior(data, model, prior, prior_frames, mean_prior_frames=1.0):
-    """The MAP objective EM climbs: the observed coordinates' log likelihood, pattern by
-    pattern, plus the conjugate prior's log density (up to constants)."""
+    """The observed coordinates' log likelihood, pattern by pattern, plus the conjugate prior's
+    log density (up to constants): the objective EM climbs, but for the mean prior's one
+    pseudo-frame, which the M-step leaves out of the covariance."""
     total = 0.0
     for observed, rows in pattern_groups(np.isnan(data)):
         if not observed.any():

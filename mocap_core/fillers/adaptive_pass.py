@@ -8,7 +8,9 @@ order of results: the members are independent, so the fills are identical either
 
 from __future__ import annotations
 
-from concurrent.futures import Executor, Future
+from collections.abc import Iterator
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,12 +25,15 @@ class InlineExecutor(Executor):
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
-        except BaseException as error:  # re-raised by result(), as from a thread
+        except Exception as error:  # re-raised by result(), as from a thread
             future.set_exception(error)
         return future
 
 
 class _Deferred(Future):
+    """Made by the first ``result()``; collect it with ``result()`` from one thread only
+    (``wait``, ``as_completed`` and callbacks never see it run)."""
+
     def __init__(self, call):
         super().__init__()
         self._call = call
@@ -37,7 +42,7 @@ class _Deferred(Future):
         if not self.done():
             try:
                 self.set_result(self._call())
-            except BaseException as error:
+            except Exception as error:
                 self.set_exception(error)
         return super().result(timeout)
 
@@ -49,15 +54,22 @@ class DeferredExecutor(Executor):
         return _Deferred(lambda: fn(*args, **kwargs))
 
 
-def executor_for(n_threads: int) -> Executor:
-    """A pool of ``n_threads - 1`` helper threads beside the calling one, or inline for 1."""
+@contextmanager
+def executor_for(n_threads: int) -> Iterator[Executor]:
+    """A pool of ``n_threads - 1`` helper threads beside the calling one, or inline for 1. On
+    an error in the block, the helpers' queued calls are cancelled, not run to the end."""
     if n_threads < 1:
         raise ValueError(f"n_threads must be at least 1, got {n_threads}")
     if n_threads == 1:
-        return InlineExecutor()
-    from concurrent.futures import ThreadPoolExecutor
-
-    return ThreadPoolExecutor(max_workers=n_threads - 1, thread_name_prefix="adaptive")
+        yield InlineExecutor()
+        return
+    pool = ThreadPoolExecutor(max_workers=n_threads - 1, thread_name_prefix="adaptive")
+    try:
+        yield pool
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 @dataclass

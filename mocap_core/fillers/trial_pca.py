@@ -40,7 +40,6 @@ an edge-offset correction and other widths and variance shares were tried and di
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -59,12 +58,18 @@ def moving_centre(positions: np.ndarray, n_iterations: int = 5) -> np.ndarray:
     are seen by alternately fitting per-marker offsets."""
     offsets = np.zeros((positions.shape[1], 3))
     centre = np.zeros((positions.shape[0], 3))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # frames or markers never seen
-        for _ in range(n_iterations):
-            centre = np.nanmean(positions - offsets[None], axis=1)
-            offsets = np.nan_to_num(np.nanmean(positions - centre[:, None], axis=0))
+    for _ in range(n_iterations):
+        centre = _nan_mean(positions - offsets[None], axis=1)
+        offsets = np.nan_to_num(_nan_mean(positions - centre[:, None], axis=0))
     return centre
+
+
+def _nan_mean(x: np.ndarray, axis: int) -> np.ndarray:
+    """``np.nanmean`` without its warning where nothing is seen (NaN there): the warning
+    filters are process-wide and this runs on the adaptive filler's helper threads too."""
+    seen = ~np.isnan(x)
+    with np.errstate(invalid="ignore", divide="ignore"):  # thread-local, unlike the filters
+        return np.where(seen, x, 0.0).sum(axis=axis) / seen.sum(axis=axis)
 
 
 def mean_marker_distances(positions: np.ndarray, max_frames: int = 500) -> np.ndarray:
@@ -73,9 +78,7 @@ def mean_marker_distances(positions: np.ndarray, max_frames: int = 500) -> np.nd
     p = positions[:: max(1, len(positions) // max_frames)]
     sq = (p**2).sum(axis=2)
     d = np.sqrt(np.maximum(sq[:, :, None] + sq[:, None, :] - 2 * p @ p.transpose(0, 2, 1), 0.0))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # marker pairs never seen together
-        out = np.nanmean(d, axis=0)
+    out = _nan_mean(d, axis=0)  # NaN for marker pairs never seen together
     return np.nan_to_num(out, nan=float(np.nanmax(out)) if np.isfinite(out).any() else 0.0)
 
 

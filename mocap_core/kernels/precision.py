@@ -158,6 +158,8 @@ def _squarem(em_step, model: GaussianModel, n_steps: int) -> GaussianModel:
 
 
 def _positive_definite(matrix: np.ndarray) -> bool:
+    if not np.isfinite(matrix).all():  # Cholesky passes NaN through without raising
+        return False
     try:
         np.linalg.cholesky(matrix)
     except np.linalg.LinAlgError:
