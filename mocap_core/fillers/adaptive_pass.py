@@ -2,9 +2,11 @@
 collected later, so that the validation pass and the real pass overlap on a helper thread.
 
 The Gaussian (whose model the next pass starts from) and the affine member run where the pass
-is started; rigid bridging, the trained prior's estimate and the take-only PCA go to the
-executor. With ``InlineExecutor`` everything runs at once on the calling thread, in the same
-order of results: the members are independent, so the fills are identical either way."""
+is started; rigid bridging, the trained prior's estimate and the take-only PCA go to
+executors: a helper thread, or ``DeferredExecutor`` (made on the calling thread when collected:
+the real pass's rigid and prior members, while the helper finishes the take-only PCAs). With
+``InlineExecutor`` everything runs at once on the calling thread. The members are independent,
+so the fills are identical either way."""
 
 from __future__ import annotations
 
