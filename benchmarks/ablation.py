@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine, subject_of
 
 from mocap_core import CMU41, LiuMcMillanFiller
-from mocap_core.evaluation.scoring import evaluate
+from mocap_core.evaluation.scoring import evaluate, matched_ratio
 from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from mocap_core.fillers.registry import build_filler, check_settings
@@ -80,15 +80,6 @@ def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMill
     if path is not None:
         save_model(model, path)
     return model
-
-
-def _matched(cells: dict, ours: str, other: str) -> float:
-    """RMSE ratio of ``ours`` to ``other`` over the samples both filled, pooled over folds."""
-    mine = cells.get(ours, {}).get("on_common", {}).get(other)
-    theirs = cells.get(other, {}).get("on_common", {}).get(ours)
-    if not mine or not theirs or not mine["count"] or theirs["sum_sq"] <= 0:
-        return float("nan")
-    return float(np.sqrt(mine["sum_sq"] / theirs["sum_sq"]))
 
 
 def main() -> int:
@@ -161,8 +152,9 @@ def main() -> int:
         }
         for (g, lab), cells in pooled.items()
     }
-    for (label, method, other), (sum_sq, count) in common.items():
-        table[label][method].setdefault("on_common", {})[other] = {"sum_sq": sum_sq, "count": count}
+    for (label, method, other), (sum_sq, count) in common.items():  # pooled over folds, in evaluate's form
+        shared = {"sum_sq_per_seed": [sum_sq], "count_per_seed": [count]}
+        table[label][method].setdefault("on_common", {})[other] = shared
     labels = list(table)
     print(
         f"{args.data}: LOSO over {len(folds)} of {n_subjects} subjects, seeds {args.seeds}, "
@@ -182,7 +174,7 @@ def main() -> int:
     if "adaptive" in order and len(order) > 1:
         print("\nadaptive / each other method on the samples both fill (max over the peers, then each)")
         peers = [m for m in order if m != "adaptive" and m not in VARIANTS]
-        rows = {m: [_matched(table[lab], "adaptive", m) for lab in labels] for m in peers}
+        rows = {m: [matched_ratio(table[lab], "adaptive", m) for lab in labels] for m in peers}
         columns = [[r[i] for r in rows.values() if np.isfinite(r[i])] for i in range(len(labels))]
         worst = [max(c, default=float("nan")) for c in columns]
         for name, values in [("worst peer", worst), *rows.items()]:

@@ -69,13 +69,6 @@ def scenarios(missing: Iterable[int] = (5, 8, 10, 15, 20)) -> list[Scenario]:
     return out
 
 
-def scored_errors(truth: np.ndarray, estimate: np.ndarray, scored: np.ndarray) -> tuple[float, int, int]:
-    """(sum of squared 3-D errors, samples filled, samples scored) over the scored samples."""
-    filled = scored & ~np.isnan(estimate[..., 0])
-    sq = ((estimate - truth) ** 2).sum(axis=-1)[filled]
-    return float(sq.sum()), int(filled.sum()), int(scored.sum())
-
-
 def matched_ratio(cells: Mapping[str, dict], ours: str, other: str) -> float:
     """RMSE of ``ours`` over that of ``other`` on the samples both filled (pooled over seeds):
     a method that leaves the hardest samples unfilled is not rewarded for it. NaN when they
@@ -187,10 +180,11 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
             estimate = result.take.positions
             if result.std_mm is not None:
                 _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
-            for i, value in enumerate(scored_errors(take.positions, estimate, mask)):
-                totals[name][i] += value
             filled[name] = mask & ~np.isnan(estimate[..., 0])
-            squared[name] = ((estimate - take.positions) ** 2).sum(axis=-1)
+            squared[name] = ((estimate - take.positions) ** 2).sum(axis=-1)  # squared 3-D errors
+            totals[name][0] += float(squared[name][filled[name]].sum())
+            totals[name][1] += int(filled[name].sum())
+            totals[name][2] += int(mask.sum())
         for a, others in common.items():
             for b, acc in others.items():
                 both = filled[a] & filled[b]

@@ -202,9 +202,10 @@ class AdaptiveFiller(BodyPoseFiller):
 
     def _members(self) -> list[str]:
         """The estimators switched on, the Gaussian first."""
-        prior = self.prior_estimator and hasattr(self.prior_model, "as_global_pca")
-        switches = ("affine", self.barycentric_estimator), ("rigid", self.rigid_bridging), ("prior", prior)
-        return ["gaussian", *(name for name, on in (*switches, ("take-pca", self.take_pca_estimator)) if on)]
+        switched_on = {"affine": self.barycentric_estimator, "rigid": self.rigid_bridging}
+        switched_on["prior"] = self.prior_estimator and hasattr(self.prior_model, "as_global_pca")
+        switched_on["take-pca"] = self.take_pca_estimator
+        return ["gaussian", *(name for name, on in switched_on.items() if on)]
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
         spread = distance_spread(take.positions) if self.rigid_bridging or self.barycentric_estimator else None
