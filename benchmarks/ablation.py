@@ -15,6 +15,7 @@ every method and scenario, and the calibration of every method that reports a st
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import sys
@@ -33,6 +34,7 @@ from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from mocap_core.fillers.registry import build_filler, check_settings
 from mocap_core.io.c3d import read_take
 from mocap_core.io.model_store import load_model, save_model
+from mocap_core.kernels.placement import fit_placements
 from mocap_core.markerset import PIG59
 
 _BASE = dict(
@@ -43,6 +45,7 @@ _BASE = dict(
     prior_estimator=False,
     barycentric_estimator=False,
     take_pca_estimator=False,
+    placement_estimator=False,
 )
 VARIANTS = {
     # each part alone on top of the trained prior's Gaussian
@@ -54,6 +57,7 @@ VARIANTS = {
     "rigid + self-validation alone": _BASE | dict(rigid_bridging=True),
     "affine + self-validation alone": _BASE | dict(barycentric_estimator=True),
     "take PCA + self-validation alone": _BASE | dict(take_pca_estimator=True),
+    "learnt placement + self-validation alone": _BASE | dict(placement_estimator=True),
     # the full filler without one part
     "session 2 default: no affine or take PCA": dict(barycentric_estimator=False, take_pca_estimator=False),
     "no affine estimator": dict(barycentric_estimator=False),
@@ -64,6 +68,7 @@ VARIANTS = {
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
     "no prior model's estimate": dict(prior_estimator=False),
+    "no learnt placement": dict(placement_estimator=False),
     "adaptive": {},
 }
 
@@ -75,7 +80,10 @@ def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMill
     key = hashlib.sha256("".join(sorted(t.sha256 for t in train)).encode()).hexdigest()[:16]
     path = Path(cache) / f"liu_{data}_{subject}_{key}" if cache else None
     if path is not None and (path / "model.json").is_file():
-        return load_model(path)
+        model = load_model(path)
+        if model.body_space_.placements is None:  # cached before models kept placements: the same fit
+            model.body_space_ = dataclasses.replace(model.body_space_, placements=fit_placements(train))
+        return model
     model = LiuMcMillanFiller(seed=0).fit(train)
     if path is not None:
         save_model(model, path)

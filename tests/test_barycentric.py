@@ -37,6 +37,7 @@ def test_weights_sum_to_one_and_fit_a_rigid_head_better_than_the_gaussian(liu_mo
         barycentric_estimator=False,
         take_pca_estimator=False,
         prior_estimator=False,
+        placement_estimator=False,
         border_correction=False,
     ).fill(gapped)
     affine_rmse = rmse_per_marker(take.positions, estimate, removed)
@@ -88,13 +89,13 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     pending = filler._start_pass(gapped, distance_spread(gapped.positions), InlineExecutor())
     estimates, _, _, _ = filler._collect(pending)
     t, i = np.nonzero(removed & take.observed)
-    errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior
+    errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()
     corr = _pairwise_correlation(errors)
     a, b = errors[0].ravel(), errors[1].ravel()
     direct = (a @ b) / np.sqrt((a @ a) * (b @ b))
     assert abs(corr[0, 1] - 0.99 * direct) < 0.02, (corr[0, 1], direct)
-    assert corr[0, 2] == 0.0 and corr[1, 2] == 0.0
+    assert abs(corr[0, 2]) < 1e-12 and abs(corr[1, 2]) < 1e-12  # zero up to the positive-definite floor
 
 
 def test_members_restricted_to_the_wanted_gaps_give_the_same_estimates_there(liu_model_small, sample_takes):

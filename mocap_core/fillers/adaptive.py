@@ -1,42 +1,41 @@
-"""The subject-adaptive filler: five estimators of every missing sample, combined by their errors measured on
+"""The subject-adaptive filler: six estimators of every missing sample, combined by their errors measured on
 the take itself; spline for very short gaps; a standard deviation for every filled sample.
 
-1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of the take's poses
-   fitted by EM with the missing samples handled exactly (``kernels.precision``), the trained model's mean
-   and covariance a conjugate prior worth ``prior_frames`` frames; each missing sample gets its conditional
-   mean. Continuity (``kernels.continuity``): the same estimate made at the observed gap borders as if
-   missing there; its residuals interpolated across the gap and added (not where more than
-   ``border_max_missing_share`` of the markers are missing). Model std: the conditional one, scaled by the
-   border residuals, shrunk near the borders (``residual_time_s``), times ``std_inflation``.
+1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of the take's poses fitted by
+   EM with the missing samples handled exactly (``kernels.precision``), the trained model's mean and covariance a
+   conjugate prior worth ``prior_frames`` frames; each missing sample gets its conditional mean. Continuity
+   (``kernels.continuity``): the same estimate made at the observed gap borders as if missing there; its residuals
+   interpolated across the gap and added (not where more than ``border_max_missing_share`` of the markers are
+   missing). Model std: the conditional one, scaled by the border residuals, shrunk near the borders
+   (``residual_time_s``), times ``std_inflation``.
 2. Affine (``barycentric_estimator``, ``kernels.barycentric``): the fixed-weight affine combination of the
-   ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body and
-   free of the body frame.
-3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid partners carry the
-   marker across the gap by a weighted least-squares rigid motion from each border, as Vicon's and Qualisys'
-   rigid-body fill do.
+   ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body and free of
+   the body frame.
+3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid partners carry the marker
+   across the gap by a weighted least-squares rigid motion from each border, as Vicon's and Qualisys' rigid-body fill
+   do.
 4. The trained model's global PCA (``prior_estimator``), for what the take cannot say.
-5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from the Gaussian's
-   estimate for ``take_pca_iterations``, without the coordinates whose distance weight is below
-   ``take_pca_min_weight``).
-6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time,
-   hides observed samples; the estimators' errors there, binned by distance from the gap borders, per marker
-   and against each one's per-sample guide, give the minimum-variance combination weights and the calibrated
-   std. The take's EM starts from the validation take's model (``warm_em_iterations``; ``accelerated_em``:
-   SQUAREM cycles, see ``kernels.precision``). ``calibration``: how
-   the std is scaled, and ``spread_guide``, a per-gap factor from how much the estimators disagree, see
-   ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``): while a marker is missing, its
-   nearest seen marker (in the trained mean pose) is hidden too in the validation take (while frames keep at
-   least ``1 - probe_max_missing_share`` of the markers); the estimators' errors there scale their error
-   variances over that very gap (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps). ``validation_frames``
-   (default off): self-validation on every k-th frame of a longer take, at most that many, which is faster.
-   Markers the take never shows get an error model of their own, by hiding for the whole take the seen
-   marker nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an
-   estimate. ``n_threads``: the validation and the real pass overlap on helper threads (fills identical
-   for any count; ``fillers.adaptive_pass``).
+5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from the Gaussian's estimate
+   for ``take_pca_iterations``, without the coordinates whose distance weight is below ``take_pca_min_weight``).
+   Markers the take never shows (``placement_estimator``): where the training takes wear them in the frame of three
+   partners (``kernels.placement``).
+6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time, hides
+   observed samples; the estimators' errors there, binned by distance from the gap borders, per marker and against
+   each one's per-sample guide, give the minimum-variance combination weights and the calibrated std. The take's
+   EM starts from the validation take's model (``warm_em_iterations``; ``accelerated_em``: SQUAREM cycles, see
+   ``kernels.precision``). ``calibration``: how the std is scaled, and ``spread_guide``, a per-gap factor from how
+   much the estimators disagree, see ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``):
+   while a marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the validation
+   take (while frames keep at least ``1 - probe_max_missing_share`` of the markers); the estimators' errors there
+   scale their error variances over that very gap (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps).
+   ``validation_frames`` (default off): self-validation on every k-th frame of a longer take, at most that many,
+   which is faster. Markers the take never shows get an error model of their own, by hiding for the whole take
+   the seen marker nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has
+   an estimate. ``n_threads``: the passes overlap on helper threads (identical fills; ``fillers.adaptive_pass``).
 7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
 
-The switches above and ``use_take_statistics``, ``border_correction``, ``self_validation``, ``error_guides``
-are measured one by one by benchmarks/ablation.py."""
+benchmarks/ablation.py measures the switches above and ``use_take_statistics``, ``border_correction``,
+``self_validation``, ``error_guides`` one by one."""
 
 from __future__ import annotations
 
@@ -56,6 +55,7 @@ from mocap_core.kernels.calibration import fit_error_model
 from mocap_core.kernels.continuity import bridge_factor, correct_borders
 from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask, validation_rows
 from mocap_core.kernels.gaussian import conditional
+from mocap_core.kernels.placement import place_unseen
 from mocap_core.kernels.precision import fit_gaussian_map
 from mocap_core.kernels.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
 from mocap_core.kernels.rigid import distance_spread, rigid_bridge
@@ -94,6 +94,7 @@ class AdaptiveFiller(BodyPoseFiller):
         take_pca_min_weight: float = 0.01,
         barycentric_estimator: bool = True,
         barycentric_donors: int = 6,
+        placement_estimator: bool = True,
         gap_probes: bool = True,
         probe_max_missing_share: float = 0.35,
         probe_prior_gaps: float = 1.0,
@@ -127,6 +128,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.take_pca_min_weight = take_pca_min_weight
         self.barycentric_estimator = barycentric_estimator
         self.barycentric_donors = barycentric_donors
+        self.placement_estimator = placement_estimator
         self.gap_probes = gap_probes
         self.probe_max_missing_share = probe_max_missing_share
         self.probe_prior_gaps = probe_prior_gaps
@@ -145,11 +147,9 @@ class AdaptiveFiller(BodyPoseFiller):
         return self
 
     def _estimate(self, body: np.ndarray, start=None) -> tuple[np.ndarray, np.ndarray, object]:
-        """Conditional estimates from the take's MAP Gaussian, fitted from the prior, or for
-        ``warm_em_iterations`` from ``start`` (the validation take's model: the same take with
-        more samples hidden, already close to the solution)."""
-        groups = pattern_groups(np.isnan(body))
-        model = self.body_space_.pose_prior
+        """Conditional estimates from the take's MAP Gaussian, fitted from the prior, or for ``warm_em_iterations``
+        from ``start`` (the validation take's model: the same take with more samples hidden, already close)."""
+        groups, model = pattern_groups(np.isnan(body)), self.body_space_.pose_prior
         if self.use_take_statistics:
             iterations = self.n_em_iterations if start is None else self.warm_em_iterations
             kw = dict(n_iterations=iterations, groups=groups, start=start, accelerated=self.accelerated_em)
@@ -167,23 +167,23 @@ class AdaptiveFiller(BodyPoseFiller):
         result = merge_estimate(take, world, self.method)
         std = np.where(result.filled, std, np.nan)
         if self.max_std_mm is not None:
-            too_uncertain = result.filled & (std > self.max_std_mm)
-            world[too_uncertain] = np.nan
+            world[result.filled & (std > self.max_std_mm)] = np.nan
             result = merge_estimate(take, world, self.method)
             std = np.where(result.filled, std, np.nan)
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
     def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
-        """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``, see
-        ``_estimate``) and the affine member here, the take-only PCA on ``pool``, rigid bridging and the
-        prior on ``side`` (default ``pool``); affine and rigid only for gaps with a ``wanted`` sample."""
+        """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``, see ``_estimate``)
+        and the affine member here, the take-only PCA on ``pool``, rigid bridging, the prior and the placement on
+        ``side`` (default ``pool``); affine and rigid only for gaps with a ``wanted`` sample."""
         members, others, side = self._members(), {}, side or pool
         if "rigid" in members:
-            step = max(1, round(self.rigid_step_s * take.frame_rate))
-            kw = dict(spread=spread, step=step, wanted=wanted)
+            kw = dict(spread=spread, step=max(1, round(self.rigid_step_s * take.frame_rate)), wanted=wanted)
             others["rigid"] = side.submit(rigid_bridge, take.positions, self.n_donors, **kw)
         if "prior" in members:  # the trained model's estimate, without a guide
             others["prior"] = side.submit(lambda: (self.prior_model.as_global_pca().fill(take).take.positions, None))
+        if "placement" in members:
+            others["placement"] = side.submit(place_unseen, take.positions, self.body_space_.placements)
         world, std, model = self._gaussian_world(take, start)
         if "take-pca" in members:  # the take-only PCA, its iterations started from the Gaussian's estimate
             pca = TrialPCAFiller(n_iterations=self.take_pca_iterations, fallback_min_weight=self.take_pca_min_weight)
@@ -205,6 +205,7 @@ class AdaptiveFiller(BodyPoseFiller):
         switched_on = {"affine": self.barycentric_estimator, "rigid": self.rigid_bridging}
         switched_on["prior"] = self.prior_estimator and hasattr(self.prior_model, "as_global_pca")
         switched_on["take-pca"] = self.take_pca_estimator
+        switched_on["placement"] = self.placement_estimator and self.body_space_.placements is not None
         return ["gaussian", *(name for name, on in switched_on.items() if on)]
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,7 @@ from sklearn.base import BaseEstimator
 
 from mocap_core.kernels.body_frame import BodyFrames, direct_frames, estimate_frames, to_body, to_world
 from mocap_core.kernels.gaussian import GaussianModel
+from mocap_core.kernels.placement import Placements, fit_placements
 from mocap_core.markerset import LEFT_SHOULDER, ORIGIN_MARKER, RIGHT_SHOULDER, MarkerSet
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
@@ -61,6 +62,7 @@ class BodySpace:
     pose_prior: GaussianModel  # training poses: mean (3m,), covariance (3m, 3m)
     training_files: tuple[dict, ...]
     n_training_frames: int
+    placements: Placements | None = None  # where the training takes wear each marker (None: older models)
 
     @classmethod
     def fit(cls, takes: Sequence[Take]) -> tuple[BodySpace, list[tuple[np.ndarray, np.ndarray]]]:
@@ -85,6 +87,7 @@ class BodySpace:
                 {"name": t.name, "path": t.source_path, "sha256": t.sha256, "frames": t.n_frames} for t in takes
             ),
             n_training_frames=len(stacked),
+            placements=fit_placements(takes),
         )
         return space, per_take
 
@@ -93,12 +96,16 @@ class BodySpace:
         return 3 * len(self.marker_set)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {
+        arrays = {
             "template_index": self.template_index,
             "template": self.template,
             "pose_mean": self.pose_prior.mean,
             "pose_covariance": self.pose_prior.covariance,
         }
+        if self.placements is not None:
+            p = self.placements
+            arrays |= {"placement_refs": p.refs, "placement_local": p.local, "placement_spread": p.spread}
+        return arrays
 
     @classmethod
     def from_arrays(cls, arrays, marker_set: MarkerSet, training_files: Sequence[dict], n_frames: int) -> BodySpace:
@@ -116,7 +123,8 @@ class BodySpace:
         if not (np.isfinite(mean).all() and np.isfinite(covariance).all() and np.isfinite(template).all()):
             raise ValueError("pose prior or template holds non-finite values")
         prior = GaussianModel(mean, covariance)
-        return cls(marker_set, template_index, template, prior, tuple(training_files), n_frames)
+        placements = _placements_from_arrays(arrays, len(marker_set))
+        return cls(marker_set, template_index, template, prior, tuple(training_files), n_frames, placements)
 
     def check_take(self, take: Take) -> None:
         if take.marker_set.labels != self.marker_set.labels:
@@ -130,6 +138,21 @@ class BodySpace:
         body = to_body(take.positions, frames).reshape(take.n_frames, -1)
         enough = (take.observed.sum(axis=1) >= min_observed_markers) & frames.known
         return body, frames, enough
+
+
+def _placements_from_arrays(arrays, n_markers: int) -> Placements | None:
+    """The saved placements, checked against the marker set; None in models saved without them."""
+    if "placement_refs" not in arrays:
+        return None
+    refs = np.asarray(arrays["placement_refs"])
+    local = np.asarray(arrays["placement_local"], dtype=np.float64)
+    spread = np.asarray(arrays["placement_spread"], dtype=np.float64)
+    shapes_match = local.shape == refs.shape and spread.shape == refs.shape[:2]
+    if refs.dtype.kind not in "iu" or refs.ndim != 3 or refs.shape[::2] != (n_markers, 3) or not shapes_match:
+        raise ValueError("marker placements do not match the marker set")
+    if not (((refs >= -1) & (refs < n_markers)).all() and np.isfinite(local).all() and not np.isnan(spread).any()):
+        raise ValueError("marker placements hold markers out of range or non-finite positions")
+    return Placements(refs=refs.astype(np.int64), local=local, spread=spread)
 
 
 class BodyPoseFiller(BaseEstimator):

@@ -133,14 +133,22 @@ class ErrorModel:
         k = estimates.shape[0]
         available = ~np.isnan(estimates[..., 0])  # (K, s)
         var = self.variances(bins, markers, guide) * (1.0 if scale is None else scale)
-        std = np.sqrt(np.where(available, var, 1e12))
-        cov = self.correlation[bins] * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
-        cov += 1e-9 * np.eye(k) * cov.diagonal(axis1=1, axis2=2).max(axis=1)[:, None, None]
+        std = np.sqrt(np.where(available, var, 1.0))
+        # an estimator without an estimate is cut loose (no correlation, weight 0): it must neither
+        # sway the others' weights nor scale the ridge (the correlation is positive definite already;
+        # the ridge, a millionth of a millionth of the smallest variance, only guards the solve)
+        both = available.T[:, :, None] & available.T[:, None, :]
+        eye = np.eye(k, dtype=bool)
+        cov = np.where(both | eye, self.correlation[bins], 0.0) * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
+        smallest = np.where(available.T, cov.diagonal(axis1=1, axis2=2), np.inf).min(axis=1)
+        cov += 1e-12 * eye * np.where(np.isfinite(smallest), smallest, 0.0)[:, None, None]
         ones = np.ones((len(bins), k, 1))
-        inv_one = np.linalg.solve(cov, ones)[..., 0]  # (s, K)
-        weight = inv_one / inv_one.sum(axis=1)[:, None]
+        inv_one = np.where(available.T, np.linalg.solve(cov, ones)[..., 0], 0.0)  # (s, K)
+        total = inv_one.sum(axis=1)
+        weight = inv_one / np.where(total > 0, total, 1.0)[:, None]
         weight = np.maximum(weight, 0.0)  # no extrapolation beyond the estimators: negative weights
-        weight /= weight.sum(axis=1)[:, None]  # would amplify a misjudged correlation
+        kept = weight.sum(axis=1)  # would amplify a misjudged correlation
+        weight /= np.where(kept > 0, kept, 1.0)[:, None]
         return available, weight, cov
 
 

@@ -1,0 +1,119 @@
+"""Where other subjects wear a marker, for the markers a take never shows.
+
+Training: for each marker, its ``N_PARTNERS`` partners whose distance to it varies least within
+the training takes; for every ordered triple of them (origin, z towards the second, y normal
+to the plane of the third) the marker's mean position in the triple's frame, and how
+consistent that position is: its variance between the training takes' means plus the mean
+variance within a take. Filling: a marker the take never shows is placed, frame by frame, in
+the frame of the most consistent triple whose members the take shows almost throughout.
+benchmarks/learnt_placement.py measures it against adaptive on never-seen markers.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+N_PARTNERS = 7
+MAX_FRAMES = 40  # per training take: enough for a mean position and its spread, and training stays fast
+USABLE_SHARE = 0.9  # a partner must be seen in this share of the take's frames
+
+
+@dataclass(frozen=True)
+class Placements:
+    refs: np.ndarray  # (markers, triples, 3) partner triples, most consistent first; -1 = none
+    local: np.ndarray  # (markers, triples, 3) the marker's mean position in each triple's frame
+    spread: np.ndarray  # (markers, triples) its variance between the training takes plus within one (mm^2)
+
+
+def frame_axes(positions: np.ndarray, refs) -> tuple[np.ndarray, np.ndarray]:
+    """Origin (..., 3) and axes (..., 3, 3), one axis per row, of the frame of the three ``refs``
+    (marker indices into axis -2 of ``positions``)."""
+    origin = positions[..., refs[0], :]
+    z = positions[..., refs[1], :] - origin
+    z = z / np.linalg.norm(z, axis=-1, keepdims=True)
+    y = np.cross(z, positions[..., refs[2], :] - origin)
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    return origin, np.stack([np.cross(y, z), y, z], axis=-2)
+
+
+def _thinned(positions: np.ndarray) -> np.ndarray:
+    return positions[:: max(1, -(-len(positions) // MAX_FRAMES))]
+
+
+def _finite_mean(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over axis 0 of the rows finite in every coordinate (last axis; NaN where none), and
+    their count."""
+    finite = np.isfinite(x).all(axis=-1, keepdims=True)
+    count = finite.sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        mean = np.where(count > 0, np.where(finite, x, 0.0).sum(axis=0) / np.maximum(count, 1), np.nan)
+    return mean, count[..., 0]
+
+
+def fit_placements(takes: Sequence) -> Placements:
+    """Learn every marker's partner triples and mean local positions from ``takes`` (objects
+    with ``positions``, (frames, markers, 3), NaN where missing)."""
+    samples = [_thinned(t.positions) for t in takes]
+    n_markers = samples[0].shape[1]
+    frames = np.concatenate(samples)  # every take's thinned frames, and which take each is from
+    one_hot = np.repeat(np.arange(len(samples)), [len(p) for p in samples])[None] == np.arange(len(samples))[:, None]
+    one_hot = one_hot.astype(float)
+    spread_sum, spread_count = np.zeros((n_markers, n_markers)), np.zeros((n_markers, n_markers))
+    for p in samples:
+        distance = np.linalg.norm(p[:, :, None] - p[:, None], axis=3)[..., None]
+        mean, count = _finite_mean(distance)
+        sd = np.sqrt(_finite_mean((distance - mean) ** 2)[0][..., 0])
+        spread_sum += np.where(count >= 2, sd, 0.0)
+        spread_count += count >= 2
+    variability = np.where(spread_count > 0, spread_sum / np.maximum(spread_count, 1), np.inf)
+    n_triples = N_PARTNERS * (N_PARTNERS - 1) * (N_PARTNERS - 2)
+    refs = np.full((n_markers, n_triples, 3), -1, dtype=np.int64)
+    local = np.zeros((n_markers, n_triples, 3))
+    spread = np.full((n_markers, n_triples), np.inf)
+    for marker in range(n_markers):
+        ranked = np.argsort(variability[marker])
+        partners = [int(j) for j in ranked if j != marker and np.isfinite(variability[marker, j])]
+        triples = np.array(list(itertools.permutations(partners[:N_PARTNERS], 3)), dtype=np.int64).reshape(-1, 3)
+        if not len(triples):
+            continue
+        origin, axes = frame_axes(frames, triples.T)  # (frames, triples, ...)
+        position = np.einsum("ftij,ftj->fti", axes, frames[:, None, marker] - origin)
+        finite = np.isfinite(position).all(axis=2)  # (frames, triples)
+        counts = one_hot @ finite  # (takes, triples)
+        sums = (one_hot @ np.where(finite[..., None], position, 0.0).reshape(len(frames), -1)).reshape(*counts.shape, 3)
+        squares = one_hot @ np.where(finite, (position**2).sum(axis=2), 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = np.where(counts[..., None] >= 2, sums / counts[..., None], np.nan)  # (takes, triples, 3)
+            within = (squares / counts - (means**2).sum(axis=2))[..., None]  # (takes, triples, 1)
+        centre, n_takes = _finite_mean(means)
+        between = _finite_mean((means - centre) ** 2)[0].sum(axis=-1) * n_takes / np.maximum(n_takes - 1, 1)
+        score = np.where(n_takes >= 1, between + _finite_mean(within)[0][..., 0], np.inf)  # one take: no spread
+        order = [t for t in np.argsort(score, kind="stable") if np.isfinite(score[t])]
+        refs[marker, : len(order)] = triples[order]
+        local[marker, : len(order)] = centre[order]
+        spread[marker, : len(order)] = score[order]
+    return Placements(refs=refs, local=local, spread=spread)
+
+
+def place_unseen(positions: np.ndarray, placements: Placements) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, markers, 3) estimates of the markers ``positions`` never shows (NaN elsewhere,
+    and in frames where a partner is missing), and (frames, markers) the per-axis variance the
+    training takes expect of each (its guide in the ensemble; NaN where none)."""
+    observed = ~np.isnan(positions[..., 0])
+    usable = observed.mean(axis=0) >= USABLE_SHARE
+    out = np.full(positions.shape, np.nan)
+    guide = np.full(observed.shape, np.nan)
+    for marker in np.flatnonzero(~observed.any(axis=0)):
+        valid = (placements.refs[marker] >= 0).all(axis=1)
+        fits = valid & usable[np.maximum(placements.refs[marker], 0)].all(axis=1)
+        if not fits.any():
+            continue
+        best = int(np.argmax(fits))  # the most consistent triple the take shows
+        origin, axes = frame_axes(positions, placements.refs[marker, best])
+        out[:, marker] = origin + placements.local[marker, best] @ axes
+        guide[:, marker] = np.where(np.isfinite(out[:, marker, 0]), placements.spread[marker, best] / 3.0, np.nan)
+    return out, guide
