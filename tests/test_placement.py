@@ -1,5 +1,6 @@
 """Placement learnt from other subjects for markers a take never shows (kernels.placement), its
-place in saved models, and the ensemble's handling of an estimator without estimates."""
+place in saved models, and the ensemble's handling of an estimator without estimates and of
+many samples."""
 
 import numpy as np
 import pytest
@@ -119,3 +120,25 @@ def test_an_estimator_without_estimates_leaves_the_combination_unchanged():
     np.testing.assert_allclose(four[1], three[1], rtol=1e-9)
     # the best estimator (variance 4) carries most of the weight, as minimum variance says
     assert np.abs(three[0] - estimates[0]).mean() < np.abs(three[0] - estimates[2]).mean()
+
+
+def test_the_combination_in_parts_equals_the_combination_at_once(monkeypatch):
+    """Samples are combined in parts to bound the (samples, K, K) arrays; the parts must not show."""
+    from mocap_core.kernels import ensemble
+
+    rng = np.random.default_rng(1)
+    k, s, n_markers = 4, 500, 5
+    bins, markers = rng.integers(0, N_BINS, s), rng.integers(0, n_markers, s)
+    corr = np.tile(0.2 * np.ones((k, k)) + 0.8 * np.eye(k), (N_BINS, 1, 1))
+    bin_mse = rng.uniform(1.0, 50.0, (k, N_BINS))
+    model = ErrorModel(bin_mse, np.ones((k, n_markers)), corr, np.ones(N_BINS), np.zeros(k), np.ones((k, N_BINS)))
+    estimates = rng.normal(size=(k, s, 3)) * 10
+    estimates[1, ::3] = np.nan  # a member missing at some samples
+    estimates[:, 7] = np.nan  # and a sample no member estimates
+    guide, gaps = np.full((k, s), np.nan), np.repeat(np.arange(50), 10)
+    whole = model.combine_with_spread(estimates, bins, markers, guide, gaps=gaps)
+    monkeypatch.setattr(ensemble, "COMBINE_CHUNK", 37)
+    parts = model.combine_with_spread(estimates, bins, markers, guide, gaps=gaps)
+    for a, b in zip(whole, parts, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.isnan(whole[0][7]).all() and np.isnan(whole[1][7])

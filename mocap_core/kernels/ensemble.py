@@ -36,6 +36,7 @@ from mocap_core.take import gap_runs
 
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
 N_BINS = len(_BIN_EDGES_S) + 1  # distance bins of the error model
+COMBINE_CHUNK = 65536  # samples combined at once: bounds the (samples, K, K) work arrays
 
 
 def gap_ids(mask: np.ndarray) -> np.ndarray:
@@ -118,14 +119,18 @@ class ErrorModel:
         disagreement ratio (None without ``gaps``): how far the estimators spread around
         their combination (weighted mean squared deviation) over how far their error model
         expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
-        available, weight, cov = self._weights(estimates, bins, markers, guide, scale)
-        combined = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates).transpose(1, 0, 2))
-        variance = self.calibration[bins] * np.einsum("sk,skl,sl->s", weight, cov, weight)
-        ratio = None if gaps is None else _gap_ratio(estimates, combined, weight, cov, gaps)
-        none = ~available.any(axis=0)
-        combined[none] = np.nan
-        variance[none] = np.nan
-        return combined, variance, ratio
+        n = len(bins)
+        combined, variance, spread = np.full((n, 3), np.nan), np.full(n, np.nan), np.zeros((2, n))
+        for part in (slice(at, at + COMBINE_CHUNK) for at in range(0, n, COMBINE_CHUNK)):  # (s, K, K) per part
+            part_scale = None if scale is None else np.broadcast_to(scale, estimates.shape[:2])[:, part]
+            args = estimates[:, part], bins[part], markers[part], guide[:, part], part_scale
+            available, weight, cov = self._weights(*args)
+            mixed = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates[:, part]).transpose(1, 0, 2))
+            spread[:, part] = _spread_terms(estimates[:, part], mixed, weight, cov)
+            some = available.any(axis=0)
+            combined[part][some] = mixed[some]
+            variance[part][some] = (self.calibration[bins[part]] * np.einsum("sk,skl,sl->s", weight, cov, weight))[some]
+        return combined, variance, None if gaps is None else _gap_ratio(*spread, gaps)
 
     def _weights(self, estimates, bins, markers, guide, scale=None):
         """Which estimators have an estimate (K, s), the minimum-variance weights (s, K) and
@@ -152,13 +157,18 @@ class ErrorModel:
         return available, weight, cov
 
 
-def _gap_ratio(estimates, combined, weight, cov, gaps) -> np.ndarray:
-    """(s,) per sample, its gap's observed over expected spread of the estimators."""
-    if len(gaps) == 0:
-        return np.zeros(0)
+def _spread_terms(estimates, combined, weight, cov) -> np.ndarray:
+    """(2, s) the estimators' observed and expected spread around their combination."""
     deviation = (np.nan_to_num(estimates - combined[None]) ** 2).mean(axis=2)  # (K, s)
     observed = (weight.T * deviation).sum(axis=0)
     expected = (weight * cov.diagonal(axis1=1, axis2=2)).sum(axis=1) - np.einsum("sk,skl,sl->s", weight, cov, weight)
+    return np.stack([observed, expected])
+
+
+def _gap_ratio(observed, expected, gaps) -> np.ndarray:
+    """(s,) per sample, its gap's observed over expected spread of the estimators."""
+    if len(gaps) == 0:
+        return np.zeros(0)
     _, index = np.unique(gaps, return_inverse=True)
     index = index.ravel()
     obs_sum, exp_sum = np.bincount(index, weights=observed), np.bincount(index, weights=expected)
