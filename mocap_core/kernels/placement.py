@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.kernels.rigid import distance_spread
+
 N_PARTNERS = 7
 MAX_FRAMES = 40  # per training take: enough for a mean position and its spread, and training stays fast
 USABLE_SHARE = 0.9  # a partner must be seen in this share of the take's frames
@@ -62,14 +64,11 @@ def fit_placements(takes: Sequence) -> Placements:
     frames = np.concatenate(samples)  # every take's thinned frames, and which take each is from
     one_hot = np.repeat(np.arange(len(samples)), [len(p) for p in samples])[None] == np.arange(len(samples))[:, None]
     one_hot = one_hot.astype(float)
-    spread_sum, spread_count = np.zeros((n_markers, n_markers)), np.zeros((n_markers, n_markers))
-    for p in samples:
-        distance = np.linalg.norm(p[:, :, None] - p[:, None], axis=3)[..., None]
-        mean, count = _finite_mean(distance)
-        sd = np.sqrt(_finite_mean((distance - mean) ** 2)[0][..., 0])
-        spread_sum += np.where(count >= 2, sd, 0.0)
-        spread_count += count >= 2
-    variability = np.where(spread_count > 0, spread_sum / np.maximum(spread_count, 1), np.inf)
+    spreads = np.stack([distance_spread(p, max_frames=len(p)) for p in samples])  # (takes, m, m), NaN: unseen
+    seen = np.isfinite(spreads)
+    variability = np.where(
+        seen.any(axis=0), np.where(seen, spreads, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1), np.inf
+    )
     n_triples = N_PARTNERS * (N_PARTNERS - 1) * (N_PARTNERS - 2)
     refs = np.full((n_markers, n_triples, 3), -1, dtype=np.int64)
     local = np.zeros((n_markers, n_triples, 3))
