@@ -65,6 +65,7 @@ VARIANTS = {
     "no rigid bridging": dict(rigid_bridging=False),
     "no gap probes": dict(gap_probes=False),
     "no spread guide": dict(spread_guide=False),
+    "no robust gap weights": dict(robust_gap_weights=False),
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
     "no prior model's estimate": dict(prior_estimator=False),

@@ -4,20 +4,24 @@ from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
 
 
-def test_the_spread_guide_thins_the_tail_of_errors_beyond_three_std(liu_model, held_out):
-    """Errors come in whole gaps that are off; there the estimators disagree more than their
-    error model expects, and the spread guide widens those gaps' std (LOSO: the 99th
-    percentile of |error| / std at N=10 on cmu41 fell from 5.4 to 4.3 when it came in; with
-    the ensemble's minimum-variance weights where a member has no estimate, here 3.8 -> 3.4 %
-    beyond three std, and over LOSO seed 0 the summed coverage deviation 148 -> 93 on cmu41)."""
-    beyond = {True: [], False: []}
-    for n_missing in (5, 8, 10):
-        removed = window_gaps(held_out.n_frames, held_out.n_markers, n_missing, 120, 0) & held_out.observed
-        gapped = held_out.with_missing(removed)
-        for guide in beyond:
-            result = AdaptiveFiller(prior_model=liu_model, spread_guide=guide).fill(gapped)
-            use = removed & result.filled
-            ratio = np.abs(result.take.positions - held_out.positions)[use] / result.std_mm[use][:, None]
-            beyond[guide].append(ratio > 3)
-    with_guide, without = (float(np.concatenate(beyond[k]).mean()) for k in (True, False))
-    assert with_guide < 0.95 * without, (with_guide, without)
+def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu_takes):
+    """Errors come in whole gaps that are off; there the estimators disagree more than their error
+    model expects, and the spread guide widens those gaps' std (and narrows it where they agree).
+    LOSO seed 0, summed |1 sd share - 68| + |2 sd share - 95| over 11 scenarios, without -> with the
+    guide (robust gap weights on): cmu41 130 -> 99, gait_pig 117 -> 103. Here, pooled over the two
+    held-out takes of subject 85 at N = 5, 8, 10: 11.2 -> 8.7."""
+    ratios = {True: [], False: []}
+    for take in (cmu_takes["85_02.c3d"], cmu_takes["85_12.c3d"]):
+        for n_missing in (5, 8, 10):
+            removed = window_gaps(take.n_frames, take.n_markers, n_missing, 120, 0) & take.observed
+            gapped = take.with_missing(removed)
+            for guide in ratios:
+                result = AdaptiveFiller(prior_model=liu_model, spread_guide=guide).fill(gapped)
+                use = removed & result.filled
+                ratios[guide].append(np.abs(result.take.positions - take.positions)[use] / result.std_mm[use][:, None])
+
+    def deviation(guide):
+        z = np.concatenate(ratios[guide])
+        return abs(100 * np.mean(z < 1) - 68) + abs(100 * np.mean(z < 2) - 95)
+
+    assert deviation(True) < 0.9 * deviation(False), (deviation(True), deviation(False))

@@ -62,7 +62,9 @@ def test_a_never_seen_marker_is_stood_for_by_its_nearest_seen_one(liu_model_smal
 
 def test_gap_probes_help_single_two_second_gaps_on_a_held_out_subject(liu_model, held_out):
     """85_02's 2-s gaps fall on movements where the estimators rank otherwise than at other
-    times of the take; probes at the same frames see that (LOSO: cmu41 22.8 -> 18.1 mm)."""
+    times of the take; probes at the same frames see that (LOSO: cmu41 22.8 -> 18.1 mm when they came
+    in; with robust gap weights, which correct some of the same gaps, 14.8 -> 14.0, gait_pig 11.8 -> 9.9;
+    here 28.1 -> 26.2)."""
     errors = {True: [], False: []}
     for seed in (0, 1):
         removed = single_gaps(held_out.n_frames, held_out.n_markers, 5, 240, seed) & held_out.observed
@@ -71,4 +73,4 @@ def test_gap_probes_help_single_two_second_gaps_on_a_held_out_subject(liu_model,
             filled = AdaptiveFiller(prior_model=liu_model, gap_probes=probes).fill(gapped).take.positions
             errors[probes].append(((filled - held_out.positions) ** 2).sum(axis=2)[removed])
     with_probes, without = (float(np.sqrt(np.concatenate(errors[k]).mean())) for k in (True, False))
-    assert with_probes < 0.9 * without, (with_probes, without)
+    assert with_probes < 0.95 * without, (with_probes, without)

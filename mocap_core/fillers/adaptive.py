@@ -21,21 +21,20 @@ the take itself; spline for very short gaps; a standard deviation for every fill
    partners (``kernels.placement``).
 6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time, hides
    observed samples; the estimators' errors there, binned by distance from the gap borders, per marker and against
-   each one's per-sample guide, give the minimum-variance combination weights and the calibrated std. The take's
-   EM starts from the validation take's model (``warm_em_iterations``; ``accelerated_em``: SQUAREM cycles, see
-   ``kernels.precision``). ``calibration``: how the std is scaled, and ``spread_guide``, a per-gap factor from how
-   much the estimators disagree, see ``kernels.calibration``. Gap probes (``gap_probes``, ``kernels.probes``):
-   while a marker is missing, its nearest seen marker (in the trained mean pose) is hidden too in the validation
-   take (while frames keep at least ``1 - probe_max_missing_share`` of the markers); the estimators' errors there
-   scale their error variances over that very gap (shrunk to 1 with ``probe_prior_gaps`` pseudo gaps).
-   ``validation_frames`` (default off): self-validation on every k-th frame of a longer take, at most that many,
-   which is faster. Markers the take never shows get an error model of their own, by hiding for the whole take
-   the seen marker nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has
-   an estimate. ``n_threads``: the passes overlap on helper threads (identical fills; ``fillers.adaptive_pass``).
+   each one's per-sample guide, give the minimum-variance combination weights and the calibrated std
+   (``calibration``; ``spread_guide``: a per-gap factor from how much the estimators disagree, ``kernels.calibration``;
+   ``robust_gap_weights``: a member far from the others over a real gap loses weight there). The take's EM starts
+   from the validation take's model (``warm_em_iterations``; ``accelerated_em``: SQUAREM, ``kernels.precision``).
+   Gap probes (``gap_probes``, ``kernels.probes``): while a marker is missing, its nearest seen marker (in the
+   trained mean pose) is hidden too in the validation take (while frames keep at least ``1 - probe_max_missing_share``
+   of the markers); the errors there scale the variances over that very gap (shrunk to 1 with ``probe_prior_gaps``
+   pseudo gaps). ``validation_frames`` (default off): self-validation on every k-th frame, at most that many.
+   Markers the take never shows get an error model of their own, by hiding for the whole take the seen marker
+   nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
+   ``n_threads``: the passes overlap on helper threads (identical fills; ``fillers.adaptive_pass``).
 7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
 
-benchmarks/ablation.py measures the switches above and ``use_take_statistics``, ``border_correction``,
-``self_validation``, ``error_guides`` one by one."""
+benchmarks/ablation.py measures these switches and ``use_take_statistics``, ``border_correction``, ``error_guides``."""
 
 from __future__ import annotations
 
@@ -85,6 +84,7 @@ class AdaptiveFiller(BodyPoseFiller):
         validation_prior_gaps: float = 1.0,
         calibration: str = "geometric",
         spread_guide: bool = True,
+        robust_gap_weights: bool = True,
         warm_em_iterations: int = 20,
         accelerated_em: bool = True,
         error_guides: bool = True,
@@ -119,6 +119,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.validation_prior_gaps = validation_prior_gaps
         self.calibration = calibration
         self.spread_guide = spread_guide
+        self.robust_gap_weights = robust_gap_weights
         self.warm_em_iterations = warm_em_iterations
         self.accelerated_em = accelerated_em
         self.error_guides = error_guides
@@ -243,7 +244,7 @@ class AdaptiveFiller(BodyPoseFiller):
             errors_model, factors = self._validated(check, hidden, checked, probed, n_gaps)
             unseen_model = errors_model
             if proxied is not None:
-                unseen_model = self._validated(check, proxies, proxied)[0] or errors_model
+                unseen_model = self._validated(check, proxies, proxied, robust=False)[0] or errors_model
             estimates, guide, std, _ = self._collect(real)
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
@@ -259,10 +260,10 @@ class AdaptiveFiller(BodyPoseFiller):
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
-    def _validated(self, take: Take, hidden: np.ndarray, checked: PendingPass, probed=None, n_gaps: int = 0):
-        """The estimators' error model measured on ``hidden`` observed samples of ``take``, filled
-        by the pass ``checked`` (None without any), and, with ``probed`` (see
-        ``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real gaps."""
+    def _validated(self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps: int = 0, robust=True):
+        """The estimators' error model measured on ``hidden`` observed samples of ``take`` filled by ``checked``
+        (None without any); with ``probed`` (``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real
+        gaps. ``robust``: False for never-seen markers, whose one gap is the whole take (measured worse there)."""
         estimates, checked_guide, _, _ = self._collect(checked)
         t, i = np.nonzero(hidden)
         errors = estimates[:, t, i] - take.positions[t, i]
@@ -270,9 +271,8 @@ class AdaptiveFiller(BodyPoseFiller):
         runs, guide = gap_ids(hidden)[t, i], checked_guide[:, t, i]
         prior_gaps = self.validation_prior_gaps
         calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
-        errors_model = fit_error_model(
-            errors, bins, i, runs, guide, take.n_markers, prior_gaps, self.calibration, calibrated, self.spread_guide
-        )
+        options = self.calibration, calibrated, self.spread_guide, self.robust_gap_weights and robust
+        errors_model = fit_error_model(errors, bins, i, runs, guide, take.n_markers, prior_gaps, *options)
         if probed is None or errors_model is None:
             return errors_model, None
         p = probed[t, i] >= 0

@@ -34,6 +34,7 @@ def fit_error_model(
     calibration: str = "geometric",
     calibrated: np.ndarray | None = None,
     spread: bool = True,
+    robust_gaps: bool = False,
 ) -> ErrorModel | None:
     """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
     had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
@@ -44,18 +45,22 @@ def fit_error_model(
     guide (clipped to [0, 1]). A marker's factor averages its gaps (errors within one gap are
     one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps.
     ``calibrated`` (s,) marks the samples the calibration is measured on (default: all);
-    ``spread``: fit the spread guide."""
+    ``spread``: fit the spread guide; ``robust_gaps``: see ``ErrorModel.combine`` (on while
+    the calibration is measured too, so that it measures the combination used)."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
     if errors.shape[1] == 0:
         return None
     model = error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps)
+    model.robust_gaps = robust_gaps
     halves = []  # (error model of every other validation gap, the samples of the rest)
     if runs.max() + 1 >= 4:
         for parity in (0, 1):
             fit, test = runs % 2 != parity, runs % 2 == parity
             args = errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps
-            halves.append((error_statistics(*args), test))
+            half = error_statistics(*args)
+            half.robust_gaps = robust_gaps
+            halves.append((half, test))
     samples = errors, bins, markers, guide, runs
     if spread and halves:
         fit_spread(model, halves, *samples)

@@ -91,6 +91,7 @@ class ErrorModel:
     guide_centre: np.ndarray  # (K, bins) geometric mean of the guide per bin
     spread_exponent: float = 0.0  # power of the gap's disagreement ratio (calibration.fit_spread)
     spread_centre: float = 1.0  # its geometric mean over the validation gaps
+    robust_gaps: bool = False  # distrust, per gap, a member far from the others (see combine)
 
     def variances(self, bins: np.ndarray, markers: np.ndarray, guide: np.ndarray) -> np.ndarray:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
@@ -105,7 +106,11 @@ class ErrorModel:
         per-sample guide (K, s) -> (s, 3) combined estimate and (s,) calibrated per-axis
         variance (NaN where no estimator has one); ``scale`` (K, s) multiplies the variances;
         with ``gaps`` (s,), the gap of every sample, the variance is also scaled by the gap's
-        disagreement ratio to the power ``spread_exponent``."""
+        disagreement ratio to the power ``spread_exponent``; with ``robust_gaps``, a member that
+        deviates from a first combination over a gap more than its error model expects has its
+        variances there scaled up by that ratio (``_robust_scale``) before the combination."""
+        if self.robust_gaps and gaps is not None and len(gaps):
+            scale = self._robust_scale(estimates, bins, markers, guide, scale, gaps)
         combined, variance, ratio = self.combine_with_spread(
             estimates, bins, markers, guide, scale, gaps if self.spread_exponent > 0 else None
         )
@@ -114,6 +119,28 @@ class ErrorModel:
             variance *= np.where(np.isfinite(ratio) & (ratio > 0), ratio, 1.0) ** self.spread_exponent
         return combined, variance
 
+    def _robust_scale(self, estimates, bins, markers, guide, scale, gaps) -> np.ndarray:
+        """(K, s) ``scale`` times, per gap and member, max(1, the member's squared deviation from
+        the combination over the gap / the deviation its error model expects, ``S_ee - 2 (S w)_e
+        + w^T S w``): the validation errors set the weights on average, but a member can fail in
+        one gap far worse than its errors elsewhere say (take PCA where most markers are missing)."""
+        base = np.broadcast_to(1.0 if scale is None else scale, estimates.shape[:2])
+        observed, expected = np.full(base.shape, np.nan), np.full(base.shape, np.nan)
+        for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, base):
+            observed[:, part] = ((estimates[:, part] - mixed[None]) ** 2).mean(axis=2)
+            spread = np.einsum("skl,sl->sk", cov, weight)
+            own = cov.diagonal(axis1=1, axis2=2)
+            due = own - 2 * spread + np.einsum("sk,sk->s", weight, spread)[:, None]
+            expected[:, part] = np.where(available.T, np.maximum(due, 1e-12 * own), np.nan).T
+        _, index = np.unique(gaps, return_inverse=True)
+        k, n_gaps = estimates.shape[0], int(index.max()) + 1
+        cell = (np.arange(k)[:, None] * n_gaps + index.ravel()[None]).ravel()  # (member, gap) of every sample
+        ok = (np.isfinite(observed) & np.isfinite(expected)).ravel()
+        sums = [np.bincount(cell[ok], v.ravel()[ok], minlength=k * n_gaps) for v in (observed, expected)]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(sums[1] > 0, sums[0] / sums[1], 1.0).reshape(k, n_gaps)
+        return base * np.maximum(ratio, 1.0)[:, index.ravel()]
+
     def combine_with_spread(self, estimates, bins, markers, guide, scale=None, gaps=None):
         """``combine`` without the spread guide, and (s,) for every sample its gap's
         disagreement ratio (None without ``gaps``): how far the estimators spread around
@@ -121,16 +148,22 @@ class ErrorModel:
         expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
         n = len(bins)
         combined, variance, spread = np.full((n, 3), np.nan), np.full(n, np.nan), np.zeros((2, n))
-        for part in (slice(at, at + COMBINE_CHUNK) for at in range(0, n, COMBINE_CHUNK)):  # (s, K, K) per part
-            part_scale = None if scale is None else np.broadcast_to(scale, estimates.shape[:2])[:, part]
-            args = estimates[:, part], bins[part], markers[part], guide[:, part], part_scale
-            available, weight, cov = self._weights(*args)
-            mixed = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates[:, part]).transpose(1, 0, 2))
+        for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, scale):
             spread[:, part] = _spread_terms(estimates[:, part], mixed, weight, cov)
             some = available.any(axis=0)
             combined[part][some] = mixed[some]
             variance[part][some] = (self.calibration[bins[part]] * np.einsum("sk,skl,sl->s", weight, cov, weight))[some]
         return combined, variance, None if gaps is None else _gap_ratio(*spread, gaps)
+
+    def _parts(self, estimates, bins, markers, guide, scale):
+        """For parts of at most ``COMBINE_CHUNK`` samples (bounding the (s, K, K) arrays): the
+        part, and its availability, weights, error covariance (see ``_weights``) and combination."""
+        for part in (slice(at, at + COMBINE_CHUNK) for at in range(0, len(bins), COMBINE_CHUNK)):
+            part_scale = None if scale is None else np.broadcast_to(scale, estimates.shape[:2])[:, part]
+            args = estimates[:, part], bins[part], markers[part], guide[:, part], part_scale
+            available, weight, cov = self._weights(*args)
+            mixed = np.einsum("ks,skc->sc", weight.T, np.nan_to_num(estimates[:, part]).transpose(1, 0, 2))
+            yield part, available, weight, cov, mixed
 
     def _weights(self, estimates, bins, markers, guide, scale=None):
         """Which estimators have an estimate (K, s), the minimum-variance weights (s, K) and
