@@ -128,10 +128,10 @@ class ErrorModel:
         observed, expected = np.full(base.shape, np.nan), np.full(base.shape, np.nan)
         for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, base):
             observed[:, part] = ((estimates[:, part] - mixed[None]) ** 2).mean(axis=2)
-            spread = np.einsum("skl,sl->sk", cov, weight)
+            cov_weight = np.einsum("skl,sl->sk", cov, weight)  # (S w) per sample
             own = cov.diagonal(axis1=1, axis2=2)
-            due = own - 2 * spread + np.einsum("sk,sk->s", weight, spread)[:, None]
-            expected[:, part] = np.where(available.T, np.maximum(due, 1e-12 * own), np.nan).T
+            due = own - 2 * cov_weight + np.einsum("sk,sk->s", weight, cov_weight)[:, None]
+            expected[:, part] = np.where(available.T, np.maximum(due, 1e-12 * own), np.nan).T  # round-off floor
         _, index = np.unique(gaps, return_inverse=True)
         k, n_gaps = estimates.shape[0], int(index.max()) + 1
         cell = (np.arange(k)[:, None] * n_gaps + index.ravel()[None]).ravel()  # (member, gap) of every sample
