@@ -132,14 +132,11 @@ class ErrorModel:
             own = cov.diagonal(axis1=1, axis2=2)
             due = own - 2 * cov_weight + np.einsum("sk,sk->s", weight, cov_weight)[:, None]
             expected[:, part] = np.where(available.T, np.maximum(due, 1e-12 * own), np.nan).T  # round-off floor
-        _, index = np.unique(gaps, return_inverse=True)
-        k, n_gaps = estimates.shape[0], int(index.max()) + 1
-        cell = (np.arange(k)[:, None] * n_gaps + index.ravel()[None]).ravel()  # (member, gap) of every sample
-        ok = (np.isfinite(observed) & np.isfinite(expected)).ravel()
-        sums = [np.bincount(cell[ok], v.ravel()[ok], minlength=k * n_gaps) for v in (observed, expected)]
+        ok = np.isfinite(observed) & np.isfinite(expected)
+        (obs_sum, exp_sum), index = _per_gap_sums(np.where(ok, [observed, expected], 0.0), gaps)
         with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = np.where(sums[1] > 0, sums[0] / sums[1], 1.0).reshape(k, n_gaps)
-        return base * np.maximum(ratio, 1.0)[:, index.ravel()]
+            ratio = np.where(exp_sum > 0, obs_sum / exp_sum, 1.0)
+        return base * np.maximum(ratio, 1.0)[:, index]
 
     def combine_with_spread(self, estimates, bins, markers, guide, scale=None, gaps=None):
         """``combine`` without the spread guide, and (s,) for every sample its gap's
@@ -202,11 +199,19 @@ def _gap_ratio(observed, expected, gaps) -> np.ndarray:
     """(s,) per sample, its gap's observed over expected spread of the estimators."""
     if len(gaps) == 0:
         return np.zeros(0)
-    _, index = np.unique(gaps, return_inverse=True)
-    index = index.ravel()
-    obs_sum, exp_sum = np.bincount(index, weights=observed), np.bincount(index, weights=expected)
+    (obs_sum, exp_sum), index = _per_gap_sums(np.stack([observed, expected]), gaps)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(exp_sum > 1e-12 * max(float(exp_sum.max()), 1e-300), obs_sum / exp_sum, np.nan)[index]
+
+
+def _per_gap_sums(values: np.ndarray, gaps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` (..., s) summed over the samples of each gap (..., gaps), and (s,) every sample's
+    gap index (gaps numbered in sorted order)."""
+    _, index = np.unique(gaps, return_inverse=True)
+    index = index.ravel()
+    rows = values.reshape(-1, values.shape[-1])
+    sums = np.stack([np.bincount(index, weights=row, minlength=int(index.max()) + 1) for row in rows])
+    return sums.reshape(*values.shape[:-1], -1), index
 
 
 def fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
