@@ -82,8 +82,8 @@ def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMill
     path = Path(cache) / f"liu_{data}_{subject}_{key}" if cache else None
     if path is not None and (path / "model.json").is_file():
         model = load_model(path)
-        if model.body_space_.placements is None:  # cached before models kept placements: the same fit
-            model.body_space_ = dataclasses.replace(model.body_space_, placements=fit_placements(train))
+        # placements fitted again (they take seconds), so a cached fold follows the placement code
+        model.body_space_ = dataclasses.replace(model.body_space_, placements=fit_placements(train))
         return model
     model = LiuMcMillanFiller(seed=0).fit(train)
     if path is not None:

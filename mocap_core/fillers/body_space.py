@@ -105,6 +105,8 @@ class BodySpace:
         if self.placements is not None:
             p = self.placements
             arrays |= {"placement_refs": p.refs, "placement_local": p.local, "placement_spread": p.spread}
+            if p.take_local is not None:
+                arrays["placement_take_local"] = p.take_local
         return arrays
 
     @classmethod
@@ -152,7 +154,15 @@ def _placements_from_arrays(arrays, n_markers: int) -> Placements | None:
         raise ValueError("marker placements do not match the marker set")
     if not (((refs >= -1) & (refs < n_markers)).all() and np.isfinite(local).all() and not np.isnan(spread).any()):
         raise ValueError("marker placements hold markers out of range or non-finite positions")
-    return Placements(refs=refs.astype(np.int64), local=local, spread=spread)
+    take_local = None
+    if "placement_take_local" in arrays:  # older models: the plain mean placement
+        take_local = np.asarray(arrays["placement_take_local"], dtype=np.float64)
+        shape = take_local.shape
+        if len(shape) != 4 or shape[1] != n_markers or not 0 < shape[2] <= refs.shape[1] or shape[3] != 3:
+            raise ValueError("per-take marker placements do not match the marker set")
+        if np.isinf(take_local).any():  # NaN: a take without that triple
+            raise ValueError("per-take marker placements hold infinite positions")
+    return Placements(refs=refs.astype(np.int64), local=local, spread=spread, take_local=take_local)
 
 
 class BodyPoseFiller(BaseEstimator):

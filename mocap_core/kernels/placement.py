@@ -5,7 +5,10 @@ the training takes; for every ordered triple of them (origin, z towards the seco
 to the plane of the third) the marker's mean position in the triple's frame, and how
 consistent that position is: its variance between the training takes' means plus the mean
 variance within a take. Filling: a marker the take never shows is placed, frame by frame, in
-the frame of the most consistent triple whose members the take shows almost throughout.
+the frame of the most consistent triple whose members the take shows almost throughout, at
+the training takes' mean position there weighted by how closely each take wears the markers
+this take shows (``similarity_weights``: labs and subjects differ in where they put a thigh
+or a shin marker, and one that wears the others alike tends to wear this one alike too).
 benchmarks/learnt_placement.py measures it against adaptive on never-seen markers.
 """
 
@@ -22,6 +25,8 @@ from mocap_core.kernels.rigid import distance_spread
 N_PARTNERS = 7
 MAX_FRAMES = 40  # per training take: enough for a mean position and its spread, and training stays fast
 USABLE_SHARE = 0.9  # a partner must be seen in this share of the take's frames
+PER_TAKE_TRIPLES = 32  # most consistent triples of each marker whose per-take positions are kept
+SIMILARITY_TEMPERATURE = 0.25  # of the weights exp(-d / 2T); chosen over LOSO of both datasets
 
 
 @dataclass(frozen=True)
@@ -29,6 +34,7 @@ class Placements:
     refs: np.ndarray  # (markers, triples, 3) partner triples, most consistent first; -1 = none
     local: np.ndarray  # (markers, triples, 3) the marker's mean position in each triple's frame
     spread: np.ndarray  # (markers, triples) its variance between the training takes plus within one (mm^2)
+    take_local: np.ndarray | None = None  # (takes, markers, PER_TAKE_TRIPLES, 3) each take's mean; NaN: none
 
 
 def frame_axes(positions: np.ndarray, refs) -> tuple[np.ndarray, np.ndarray]:
@@ -73,6 +79,7 @@ def fit_placements(takes: Sequence) -> Placements:
     refs = np.full((n_markers, n_triples, 3), -1, dtype=np.int64)
     local = np.zeros((n_markers, n_triples, 3))
     spread = np.full((n_markers, n_triples), np.inf)
+    take_local = np.full((len(samples), n_markers, PER_TAKE_TRIPLES, 3), np.nan)
     for marker in range(n_markers):
         ranked = np.argsort(variability[marker])
         partners = [int(j) for j in ranked if j != marker and np.isfinite(variability[marker, j])]
@@ -95,7 +102,43 @@ def fit_placements(takes: Sequence) -> Placements:
         refs[marker, : len(order)] = triples[order]
         local[marker, : len(order)] = centre[order]
         spread[marker, : len(order)] = score[order]
-    return Placements(refs=refs, local=local, spread=spread)
+        kept = order[:PER_TAKE_TRIPLES]
+        take_local[:, marker, : len(kept)] = means[:, kept]
+    return Placements(refs=refs, local=local, spread=spread, take_local=take_local)
+
+
+def _own_local(positions: np.ndarray, placements: Placements, usable: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per marker the take shows almost throughout, its mean position (markers, 3; NaN for the
+    others) in its most consistent triple with per-take positions that the take shows too, and
+    that triple's index (-1: none)."""
+    refs = placements.refs[:, : placements.take_local.shape[2]]
+    fits = (refs >= 0).all(axis=2) & usable[np.maximum(refs, 0)].all(axis=2) & usable[:, None]
+    best = np.where(fits.any(axis=1), np.argmax(fits, axis=1), -1)
+    frames = _thinned(positions)
+    own = np.full((positions.shape[1], 3), np.nan)
+    for marker in np.flatnonzero(best >= 0):
+        origin, axes = frame_axes(frames, refs[marker, best[marker]])
+        own[marker] = _finite_mean(np.einsum("fij,fj->fi", axes, frames[:, marker] - origin))[0]
+    return own, best
+
+
+def similarity_weights(positions: np.ndarray, placements: Placements, usable: np.ndarray) -> np.ndarray | None:
+    """(takes,) weight of each training take, exp(-d / 2T) with d the mean over the markers the
+    take shows of their squared distance from that take's position, in units of its variance
+    between the training takes, and T = ``SIMILARITY_TEMPERATURE``; None without per-take positions."""
+    if placements.take_local is None:
+        return None
+    own, best = _own_local(positions, placements, usable)
+    shown = np.flatnonzero(best >= 0)
+    theirs = placements.take_local[:, shown, best[shown]]  # (takes, shown, 3)
+    centre, count = _finite_mean(theirs)
+    between = _finite_mean((theirs - centre) ** 2)[0].sum(axis=-1) * count / np.maximum(count - 1, 1)
+    with np.errstate(invalid="ignore"):
+        distance = ((theirs - own[shown]) ** 2).sum(axis=-1) / np.maximum(between, 1.0)  # mm^2 floor
+    d = _finite_mean(distance.T[..., None])[0][..., 0]  # (takes,), NaN: shares no marker with the take
+    if not np.isfinite(d).any():
+        return None
+    return np.where(np.isfinite(d), np.exp(-(d - np.nanmin(d)) / (2 * SIMILARITY_TEMPERATURE)), 0.0)
 
 
 def place_unseen(positions: np.ndarray, placements: Placements) -> tuple[np.ndarray, np.ndarray]:
@@ -106,13 +149,21 @@ def place_unseen(positions: np.ndarray, placements: Placements) -> tuple[np.ndar
     usable = observed.mean(axis=0) >= USABLE_SHARE
     out = np.full(positions.shape, np.nan)
     guide = np.full(observed.shape, np.nan)
-    for marker in np.flatnonzero(~observed.any(axis=0)):
+    unseen = np.flatnonzero(~observed.any(axis=0))
+    weights = similarity_weights(positions, placements, usable) if len(unseen) else None
+    for marker in unseen:
         valid = (placements.refs[marker] >= 0).all(axis=1)
         fits = valid & usable[np.maximum(placements.refs[marker], 0)].all(axis=1)
         if not fits.any():
             continue
         best = int(np.argmax(fits))  # the most consistent triple the take shows
+        local = placements.local[marker, best]
+        if weights is not None and best < placements.take_local.shape[2]:
+            theirs = placements.take_local[:, marker, best]
+            w = np.where(np.isfinite(theirs).all(axis=1), weights, 0.0)
+            if w.sum() > 0:
+                local = (w[:, None] * np.nan_to_num(theirs)).sum(axis=0) / w.sum()
         origin, axes = frame_axes(positions, placements.refs[marker, best])
-        out[:, marker] = origin + placements.local[marker, best] @ axes
+        out[:, marker] = origin + local @ axes
         guide[:, marker] = np.where(np.isfinite(out[:, marker, 0]), placements.spread[marker, best] / 3.0, np.nan)
     return out, guide
