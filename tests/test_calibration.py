@@ -8,8 +8,9 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
     """Errors come in whole gaps that are off; there the estimators disagree more than their error
     model expects, and the spread guide widens those gaps' std (and narrows it where they agree).
     LOSO seed 0, summed |1 sd share - 68| + |2 sd share - 95| over 11 scenarios, without -> with the
-    guide (robust gap weights on): cmu41 130 -> 99, gait_pig 117 -> 103. Here, pooled over the two
-    held-out takes of subject 85 at N = 5, 8, 10: 11.2 -> 8.7."""
+    guide (robust gap weights on, geometric calibration): cmu41 130 -> 99, gait_pig 117 -> 103.
+    Here, pooled over the two held-out takes of subject 85 at N = 5, 8, 10, with the default
+    calibration (shares): 6.8 -> 5.0 (geometric: 11.2 -> 8.7)."""
     ratios = {True: [], False: []}
     for take in (cmu_takes["85_02.c3d"], cmu_takes["85_12.c3d"]):
         for n_missing in (5, 8, 10):

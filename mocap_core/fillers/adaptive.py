@@ -82,7 +82,7 @@ class AdaptiveFiller(BodyPoseFiller):
         rigid_step_s: float = 1 / 30,
         self_validation: bool = True,
         validation_prior_gaps: float = 1.0,
-        calibration: str = "geometric",
+        calibration: str = "shares",
         spread_guide: bool = True,
         robust_gap_weights: bool = True,
         warm_em_iterations: int = 20,

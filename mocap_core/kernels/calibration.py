@@ -5,7 +5,9 @@ deviation is the one measured on this take's validation gaps.
    samples scales the combined variance; cross-fitted (the model of every other validation
    gap judges the rest) where there are four gaps or more, since an error model fitted to the
    very errors it is judged on understates them. ``calibration``: ``geometric`` (the mean of
-   the two, the default), ``in-sample`` or ``cross-fitted``.
+   the two), ``in-sample``, ``cross-fitted`` or ``shares`` (the default: ``geometric`` times
+   ``share_scale``'s factor, chosen so that the normalised validation errors' shares within
+   one and two std come closest to 68 and 95 %).
 2. Spread guide (``fit_spread``): errors come in whole gaps that are off, and there the
    estimators disagree more than their error model expects. Per gap, the ratio of the
    estimators' observed spread around the combination to the expected one enters the
@@ -19,8 +21,10 @@ import numpy as np
 
 from mocap_core.kernels.ensemble import N_BINS, ErrorModel, error_statistics, fill_empty_bins
 
-CALIBRATIONS = ("geometric", "in-sample", "cross-fitted")
+CALIBRATIONS = ("geometric", "in-sample", "cross-fitted", "shares")
 MIN_SPREAD_GAPS = 8  # validation gaps needed to fit the spread guide
+MIN_SHARE_SAMPLES = 300  # normalised validation errors needed to match the shares
+SHARE_SCALES = np.linspace(0.8, 1.2, 41)  # factors of the std tried by ``share_scale``
 
 
 def fit_error_model(
@@ -66,10 +70,31 @@ def fit_error_model(
         fit_spread(model, halves, *samples)
     c = np.ones(errors.shape[1], dtype=bool) if calibrated is None else calibrated
     model.calibration = _calibration(*_normalised_square_sums(model, c, *samples))
+    normalised = [_normalised_errors(model, c, *samples)] if calibration == "shares" else []
     if halves and calibration != "in-sample":
         crossed = _cross_fitted_calibration(model, halves, c, *samples)
+        for half, test in halves if normalised else ():
+            half.calibration = crossed
+            normalised.append(_normalised_errors(half, test & c, *samples))
         model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
+    if normalised:
+        model.calibration = model.calibration * share_scale(np.concatenate(normalised)) ** 2
     return model
+
+
+def share_scale(normalised: np.ndarray) -> float:
+    """The factor of the std (from ``SHARE_SCALES``) whose shares of ``normalised`` errors
+    within one and two std come closest to 68 and 95 % (absolute deviations in units of the
+    targets' tolerances, 5 and 3 points; ties to the factor nearest 1): heavy-tailed errors,
+    scaled to a mean square of 1, hold too many within one std. 1 with fewer than
+    ``MIN_SHARE_SAMPLES``."""
+    size = np.abs(normalised[np.isfinite(normalised)])
+    if size.size < MIN_SHARE_SAMPLES:
+        return 1.0
+    size = np.sort(size)
+    within = [np.searchsorted(size, k * SHARE_SCALES) / size.size for k in (1, 2)]
+    deviation = np.abs(within[0] - 0.68) / 5 + np.abs(within[1] - 0.95) / 3 + 1e-9 * np.abs(SHARE_SCALES - 1)
+    return float(SHARE_SCALES[np.argmin(deviation)])
 
 
 def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) -> None:
@@ -110,6 +135,14 @@ def _normalised_square_sums(model: ErrorModel, use, errors, bins, markers, guide
     counts = np.bincount(b, minlength=n_bins)
     sums = np.bincount(b, weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
     return sums, counts
+
+
+def _normalised_errors(model: ErrorModel, use, errors, bins, markers, guide, runs) -> np.ndarray:
+    """(s, 3) errors of ``model``'s calibrated combination at samples ``use`` over its std."""
+    samples = errors[:, use], bins[use], markers[use], guide[:, use]
+    combined, variance = model.combine(*samples, gaps=runs[use])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return combined / np.sqrt(variance)[:, None]
 
 
 def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
