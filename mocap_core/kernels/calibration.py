@@ -69,16 +69,16 @@ def fit_error_model(
     if spread and halves:
         fit_spread(model, halves, *samples)
     c = np.ones(errors.shape[1], dtype=bool) if calibrated is None else calibrated
-    model.calibration = _calibration(*_normalised_square_sums(model, c, *samples))
-    normalised = [_normalised_errors(model, c, *samples)] if calibration == "shares" else []
+    in_sample = _normalised_errors(model, c, *samples)
+    model.calibration = _calibration(*_square_sums(*in_sample))
+    parts = [(in_sample, model.calibration)]  # normalised errors and the factor that scales them
     if halves and calibration != "in-sample":
-        crossed = _cross_fitted_calibration(model, halves, c, *samples)
-        for half, test in halves if normalised else ():
-            half.calibration = crossed
-            normalised.append(_normalised_errors(half, test & c, *samples))
+        crossed, cross_fitted = _cross_fitted_calibration(model, halves, c, *samples)
+        parts += [(errors_of_half, crossed) for errors_of_half in cross_fitted]
         model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
-    if normalised:
-        model.calibration = model.calibration * share_scale(np.concatenate(normalised)) ** 2
+    if calibration == "shares":
+        scaled = [z / np.sqrt(factor[b])[:, None] for (z, b), factor in parts]  # each a mean square of 1
+        model.calibration = model.calibration * share_scale(np.concatenate(scaled)) ** 2
     return model
 
 
@@ -124,25 +124,19 @@ def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) ->
     model.spread_exponent, model.spread_centre = float(np.clip(slope, 0.0, 1.0)), float(np.exp(x.mean()))
 
 
-def _normalised_square_sums(model: ErrorModel, use, errors, bins, markers, guide, runs):
-    """Per bin, the sum of the squared normalised errors of an uncalibrated ``model``'s
-    combination at samples ``use``, and their count."""
-    n_bins = N_BINS
+def _normalised_errors(model: ErrorModel, use, errors, bins, markers, guide, runs) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) errors of ``model``'s combination at samples ``use`` over its std, and (n,) their
+    bins (samples without a combination left out)."""
     samples = errors[:, use], bins[use], markers[use], guide[:, use]
     combined, variance = model.combine(*samples, gaps=runs[use])  # errors combine linearly
     ok = ~np.isnan(variance)
-    b = bins[use][ok]
-    counts = np.bincount(b, minlength=n_bins)
-    sums = np.bincount(b, weights=(combined[ok] ** 2).mean(axis=1) / variance[ok], minlength=n_bins)
-    return sums, counts
+    return combined[ok] / np.sqrt(variance[ok])[:, None], bins[use][ok]
 
 
-def _normalised_errors(model: ErrorModel, use, errors, bins, markers, guide, runs) -> np.ndarray:
-    """(s, 3) errors of ``model``'s calibrated combination at samples ``use`` over its std."""
-    samples = errors[:, use], bins[use], markers[use], guide[:, use]
-    combined, variance = model.combine(*samples, gaps=runs[use])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return combined / np.sqrt(variance)[:, None]
+def _square_sums(normalised: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per bin, the sum of the squared normalised errors (mean over the axes) and their count."""
+    sums = np.bincount(bins, weights=(normalised**2).mean(axis=1), minlength=N_BINS)
+    return sums, np.bincount(bins, minlength=N_BINS)
 
 
 def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -152,15 +146,16 @@ def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
-def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, *samples) -> np.ndarray:
+def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, *samples) -> tuple[np.ndarray, list]:
     """Calibration measured out of sample: the error model of every other validation gap
     normalises the errors of the rest, and the other way round (fitted in sample, the weights
-    and marker factors explain their own errors and the std comes out too small)."""
-    n_bins = N_BINS
-    sums, counts = np.zeros(n_bins), np.zeros(n_bins)
+    and marker factors explain their own errors and the std comes out too small). Also each
+    half's normalised errors and bins."""
+    sums, counts, cross_fitted = np.zeros(N_BINS), np.zeros(N_BINS), []
     for half, test in halves:
         half.spread_exponent, half.spread_centre = full.spread_exponent, full.spread_centre
-        part_sums, part_counts = _normalised_square_sums(half, test & calibrated, *samples)
+        cross_fitted.append(_normalised_errors(half, test & calibrated, *samples))
+        part_sums, part_counts = _square_sums(*cross_fitted[-1])
         sums += part_sums
         counts += part_counts
-    return _calibration(sums, counts)
+    return _calibration(sums, counts), cross_fitted

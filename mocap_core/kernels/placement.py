@@ -62,6 +62,14 @@ def _finite_mean(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, count[..., 0]
 
 
+def _between_takes(means: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of per-take mean positions (takes, ..., 3): their mean, how many takes have one, and
+    their variance between the takes (summed over the axes, unbiased)."""
+    centre, count = _finite_mean(means)
+    between = _finite_mean((means - centre) ** 2)[0].sum(axis=-1) * count / np.maximum(count - 1, 1)
+    return centre, count, between
+
+
 def fit_placements(takes: Sequence) -> Placements:
     """Learn every marker's partner triples and mean local positions from ``takes`` (objects
     with ``positions``, (frames, markers, 3), NaN where missing)."""
@@ -95,8 +103,7 @@ def fit_placements(takes: Sequence) -> Placements:
         with np.errstate(invalid="ignore", divide="ignore"):
             means = np.where(counts[..., None] >= 2, sums / counts[..., None], np.nan)  # (takes, triples, 3)
             within = (squares / counts - (means**2).sum(axis=2))[..., None]  # (takes, triples, 1)
-        centre, n_takes = _finite_mean(means)
-        between = _finite_mean((means - centre) ** 2)[0].sum(axis=-1) * n_takes / np.maximum(n_takes - 1, 1)
+        centre, n_takes, between = _between_takes(means)
         score = np.where(n_takes >= 1, between + _finite_mean(within)[0][..., 0], np.inf)  # one take: no spread
         order = [t for t in np.argsort(score, kind="stable") if np.isfinite(score[t])]
         refs[marker, : len(order)] = triples[order]
@@ -131,8 +138,7 @@ def similarity_weights(positions: np.ndarray, placements: Placements, usable: np
     own, best = _own_local(positions, placements, usable)
     shown = np.flatnonzero(best >= 0)
     theirs = placements.take_local[:, shown, best[shown]]  # (takes, shown, 3)
-    centre, count = _finite_mean(theirs)
-    between = _finite_mean((theirs - centre) ** 2)[0].sum(axis=-1) * count / np.maximum(count - 1, 1)
+    between = _between_takes(theirs)[2]
     with np.errstate(invalid="ignore"):
         distance = ((theirs - own[shown]) ** 2).sum(axis=-1) / np.maximum(between, 1.0)  # mm^2 floor
     d = _finite_mean(distance.T[..., None])[0][..., 0]  # (takes,), NaN: shares no marker with the take
