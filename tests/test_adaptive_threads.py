@@ -8,7 +8,7 @@ import pytest
 from mocap_core import CMU41
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.fillers.adaptive_pass import DeferredExecutor, InlineExecutor, executor_for
+from mocap_core.fillers.adaptive_pass import InlineExecutor, executor_for
 from mocap_core.kernels.rigid import rigid_bridge
 
 
@@ -36,9 +36,6 @@ def test_executors_run_where_they_say():
     with executor_for(2) as pool:
         assert pool.submit(threading.get_ident).result() != caller
     assert InlineExecutor().submit(threading.get_ident).result() == caller
-    ran = []
-    deferred = DeferredExecutor().submit(lambda: ran.append(1) or 7)
-    assert ran == [] and deferred.result() == 7 and deferred.result() == 7 and ran == [1]
 
 
 def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_takes, monkeypatch):
@@ -52,18 +49,18 @@ def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_
     for n_threads in (1, 2):
         with pytest.raises(RuntimeError, match="rigid bridging failed"):
             AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fill(gapped)
-    # the real pass's rigid bridging runs deferred, on the calling thread, after the validation's
+    # the real pass's rigid bridging runs on the helper too, before the validation pass's
     calls = []
 
     def second_call_fails(*args, **kwargs):
         calls.append(threading.get_ident())
-        if len(calls) == 2:
+        if len(calls) == 1:
             raise RuntimeError("the real pass's rigid bridging failed")
         return rigid_bridge(*args, **kwargs)
 
     monkeypatch.setattr(adaptive, "rigid_bridge", second_call_fails)
     with pytest.raises(RuntimeError, match="real pass's rigid bridging failed"):
         AdaptiveFiller(prior_model=liu_model_small, n_threads=2).fill(gapped)
-    assert calls[0] != threading.get_ident() and calls[1] == threading.get_ident()
+    assert calls[0] != threading.get_ident()
     with pytest.raises(ValueError, match="n_threads"):
         AdaptiveFiller(prior_model=liu_model_small, n_threads=0).fill(gapped)

@@ -44,7 +44,7 @@ from concurrent.futures import Executor
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from mocap_core.fillers.adaptive_pass import DeferredExecutor, InlineExecutor, PendingPass, executor_for
+from mocap_core.fillers.adaptive_pass import InlineExecutor, PendingPass, executor_for
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.fillers.trial_pca import TrialPCAFiller
@@ -173,18 +173,25 @@ class AdaptiveFiller(BodyPoseFiller):
             std = np.where(result.filled, std, np.nan)
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
-    def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
-        """Start each member of ``self._members()`` on ``take``: the Gaussian (EM from ``start``, see ``_estimate``)
-        and the affine member here, the take-only PCA on ``pool``, rigid bridging, the prior and the placement on
-        ``side`` (default ``pool``); affine and rigid only for gaps with a ``wanted`` sample."""
-        members, others, side = self._members(), {}, side or pool
+    def _side_members(self, take: Take, spread, pool: Executor, wanted=None) -> dict:
+        """Start on ``pool`` the members that need no Gaussian: rigid bridging (for gaps with a
+        ``wanted`` sample), the trained prior's estimate and the placement."""
+        members, others = self._members(), {}
         if "rigid" in members:
             kw = dict(spread=spread, step=max(1, round(self.rigid_step_s * take.frame_rate)), wanted=wanted)
-            others["rigid"] = side.submit(rigid_bridge, take.positions, self.n_donors, **kw)
+            others["rigid"] = pool.submit(rigid_bridge, take.positions, self.n_donors, **kw)
         if "prior" in members:  # the trained model's estimate, without a guide
-            others["prior"] = side.submit(lambda: (self.prior_model.as_global_pca().fill(take).take.positions, None))
+            others["prior"] = pool.submit(lambda: (self.prior_model.as_global_pca().fill(take).take.positions, None))
         if "placement" in members:
-            others["placement"] = side.submit(place_unseen, take.positions, self.body_space_.placements)
+            others["placement"] = pool.submit(place_unseen, take.positions, self.body_space_.placements)
+        return others
+
+    def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
+        """Start each member of ``self._members()`` on ``take``: ``side`` (``_side_members``, started
+        here on ``pool`` if None), the Gaussian (EM from ``start``, see ``_estimate``) and the affine
+        member here, then the take-only PCA on ``pool``; affine and rigid only for gaps with a ``wanted`` sample."""
+        members = self._members()
+        others = dict(self._side_members(take, spread, pool, wanted) if side is None else side)
         world, std, model = self._gaussian_world(take, start)
         if "take-pca" in members:  # the take-only PCA, its iterations started from the Gaussian's estimate
             pca = TrialPCAFiller(n_iterations=self.take_pca_iterations, fallback_min_weight=self.take_pca_min_weight)
@@ -233,13 +240,13 @@ class AdaptiveFiller(BodyPoseFiller):
             hidden = hidden | probes
         unseen = ~take.observed.any(axis=0)
         with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
+            real_side = self._side_members(take, spread, pool)  # first: the helpers are free until a Gaussian is done
             checked = self._start_pass(check.with_missing(hidden), spread, pool, wanted=hidden)
             proxies = unseen_proxies(check.observed, distance) if unseen.any() else None
             proxied = None
             if proxies is not None and (~unseen).sum() > self.min_observed_markers:
                 proxied = self._start_pass(check.with_missing(proxies), spread, pool, wanted=proxies)
-            # this thread makes its other members when collecting them, while the helpers finish
-            real = self._start_pass(take, spread, pool, checked.model, side=DeferredExecutor())
+            real = self._start_pass(take, spread, pool, checked.model, side=real_side)
             n_gaps = int(real_gaps.max()) + 1
             errors_model, factors = self._validated(check, hidden, checked, probed, n_gaps)
             unseen_model = errors_model

@@ -2,11 +2,10 @@
 collected later, so that the validation pass and the real pass overlap on a helper thread.
 
 The Gaussian (whose model the next pass starts from) and the affine member run where the pass
-is started; rigid bridging, the trained prior's estimate and the take-only PCA go to
-executors: a helper thread, or ``DeferredExecutor`` (made on the calling thread when collected:
-the real pass's rigid and prior members, while the helper finishes the take-only PCAs). With
-``InlineExecutor`` everything runs at once on the calling thread. The members are independent,
-so the fills are identical either way."""
+is started; rigid bridging, the trained prior's estimate, the placement and the take-only PCA
+go to a helper thread (the real pass's first three before anything else: the helper is free
+until the validation pass's Gaussian is done). With ``InlineExecutor`` everything runs at
+once on the calling thread. The members are independent, so the fills are identical either way."""
 
 from __future__ import annotations
 
@@ -30,30 +29,6 @@ class InlineExecutor(Executor):
         except Exception as error:  # re-raised by result(), as from a thread
             future.set_exception(error)
         return future
-
-
-class _Deferred(Future):
-    """Made by the first ``result()``; collect it with ``result()`` from one thread only
-    (``wait``, ``as_completed`` and callbacks never see it run)."""
-
-    def __init__(self, call):
-        super().__init__()
-        self._call = call
-
-    def result(self, timeout=None):
-        if not self.done():
-            try:
-                self.set_result(self._call())
-            except Exception as error:
-                self.set_exception(error)
-        return super().result(timeout)
-
-
-class DeferredExecutor(Executor):
-    """Runs each submitted call on the thread that first asks for its result."""
-
-    def submit(self, fn, /, *args, **kwargs) -> Future:
-        return _Deferred(lambda: fn(*args, **kwargs))
 
 
 @contextmanager

@@ -169,16 +169,19 @@ class ErrorModel:
         available = ~np.isnan(estimates[..., 0])  # (K, s)
         var = self.variances(bins, markers, guide) * (1.0 if scale is None else scale)
         std = np.sqrt(np.where(available, var, 1.0))
-        # an estimator without an estimate is cut loose (no correlation, weight 0): it must neither
-        # sway the others' weights nor scale the ridge (the correlation is positive definite already;
-        # the ridge, a millionth of a millionth of the smallest variance, only guards the solve)
-        both = available.T[:, :, None] & available.T[:, None, :]
+        # an estimator without an estimate is cut loose (no correlation, weight 0): it must not
+        # sway the others' weights. cov = D R D, so cov^-1 1 = D^-1 R^-1 D^-1 1: the samples that
+        # share a bin and the available estimators share one inverse of the masked correlation
+        # (positive definite already; the ridge of a millionth of a millionth only guards it)
+        key = bins * 2**k + (available.T * 2 ** np.arange(k)).sum(axis=1)
+        groups, index = np.unique(key, return_inverse=True)
+        group_available = (groups[:, None] // 2 ** np.arange(k)) % 2 == 1
+        both = group_available[:, :, None] & group_available[:, None, :]
         eye = np.eye(k, dtype=bool)
-        cov = np.where(both | eye, self.correlation[bins], 0.0) * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
-        smallest = np.where(available.T, cov.diagonal(axis1=1, axis2=2), np.inf).min(axis=1)
-        cov += 1e-12 * eye * np.where(np.isfinite(smallest), smallest, 0.0)[:, None, None]
-        ones = np.ones((len(bins), k, 1))
-        inv_one = np.where(available.T, np.linalg.solve(cov, ones)[..., 0], 0.0)  # (s, K)
+        masked = np.where(both | eye, self.correlation[groups // 2**k], 0.0) + 1e-12 * eye  # (groups, K, K)
+        inverse = np.linalg.inv(masked)[index.ravel()]
+        cov = masked[index.ravel()] * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
+        inv_one = np.where(available.T, np.einsum("skl,sl->sk", inverse, 1.0 / std.T) / std.T, 0.0)  # (s, K)
         total = inv_one.sum(axis=1)
         weight = inv_one / np.where(total > 0, total, 1.0)[:, None]
         weight = np.maximum(weight, 0.0)  # no extrapolation beyond the estimators: negative weights
