@@ -87,7 +87,7 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     gapped = take.with_missing(removed & take.observed)
     filler = AdaptiveFiller(prior_model=liu_model_small, take_pca_estimator=False).fit()
     pending = filler._start_pass(gapped, distance_spread(gapped.positions), InlineExecutor())
-    estimates, _, _, _ = filler._collect(pending)
+    estimates, _, _, _ = pending.result()
     t, i = np.nonzero(removed & take.observed)
     errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()

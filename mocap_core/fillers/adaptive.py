@@ -174,8 +174,7 @@ class AdaptiveFiller(BodyPoseFiller):
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
     def _side_members(self, take: Take, spread, pool: Executor, wanted=None) -> dict:
-        """Start on ``pool`` the members that need no Gaussian: rigid bridging (for gaps with a
-        ``wanted`` sample), the trained prior's estimate and the placement."""
+        """Start on ``pool`` the members needing no Gaussian: rigid (gaps with ``wanted`` samples), prior, placement."""
         members, others = self._members(), {}
         if "rigid" in members:
             kw = dict(spread=spread, step=max(1, round(self.rigid_step_s * take.frame_rate)), wanted=wanted)
@@ -187,9 +186,8 @@ class AdaptiveFiller(BodyPoseFiller):
         return others
 
     def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
-        """Start each member of ``self._members()`` on ``take``: ``side`` (``_side_members``, started
-        here on ``pool`` if None), the Gaussian (EM from ``start``, see ``_estimate``) and the affine
-        member here, then the take-only PCA on ``pool``; affine and rigid only for gaps with a ``wanted`` sample."""
+        """Start each member of ``self._members()`` on ``take``: ``side`` (``_side_members``, started here if None),
+        the Gaussian (EM from ``start``, ``_estimate``) and affine (gaps with ``wanted``) here, take PCA on ``pool``."""
         members = self._members()
         others = dict(self._side_members(take, spread, pool, wanted) if side is None else side)
         world, std, model = self._gaussian_world(take, start)
@@ -202,11 +200,6 @@ class AdaptiveFiller(BodyPoseFiller):
                 fill = barycentric_fill(take.positions, model, self.barycentric_donors, spread=spread, wanted=wanted)
             others["affine"] = InlineExecutor().submit(lambda: fill)
         return PendingPass(take, world, std, model, [others[m] for m in members[1:]])
-
-    def _collect(self, pending: PendingPass) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
-        """``pending``'s estimates, guides (all NaN without ``error_guides``), std and model."""
-        estimates, guide, std, model = pending.result()
-        return estimates, guide if self.error_guides else np.full(guide.shape, np.nan), std, model
 
     def _members(self) -> list[str]:
         """The estimators switched on, the Gaussian first."""
@@ -221,7 +214,7 @@ class AdaptiveFiller(BodyPoseFiller):
         members = self._members()
         if not (self.self_validation and len(members) > 1):
             with executor_for(self.n_threads) as pool:
-                estimates, _, std, _ = self._collect(self._start_pass(take, spread, pool))
+                estimates, _, std, _ = self._start_pass(take, spread, pool).result(self.error_guides)
             world = estimates[0]
             if "rigid" in members:  # rigid bridging, where it has an estimate, overrides the Gaussian
                 world = np.where(np.isnan(rigid := estimates[members.index("rigid")]), world, rigid)
@@ -252,7 +245,7 @@ class AdaptiveFiller(BodyPoseFiller):
             unseen_model = errors_model
             if proxied is not None:
                 unseen_model = self._validated(check, proxies, proxied, robust=False)[0] or errors_model
-            estimates, guide, std, _ = self._collect(real)
+            estimates, guide, std, _ = real.result(self.error_guides)
         world, std = estimates[0].copy(), std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
@@ -271,7 +264,7 @@ class AdaptiveFiller(BodyPoseFiller):
         """The estimators' error model measured on ``hidden`` observed samples of ``take`` filled by ``checked``
         (None without any); with ``probed`` (``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real
         gaps. ``robust``: False for never-seen markers, whose one gap is the whole take (measured worse there)."""
-        estimates, checked_guide, _, _ = self._collect(checked)
+        estimates, checked_guide, _, _ = checked.result(self.error_guides)
         t, i = np.nonzero(hidden)
         errors = estimates[:, t, i] - take.positions[t, i]
         bins = distance_bins(checked.take.observed, take.frame_rate)[t, i]

@@ -60,13 +60,15 @@ class PendingPass:
     model: object  # its fitted pose model (None where no frame had enough markers)
     others: list[Future]
 
-    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+    def result(self, guides: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
         """(K, frames, markers, 3) estimates of the missing samples (NaN where a member has
-        none), (K, frames, markers) guides (NaN = none), the Gaussian's std and model."""
+        none), (K, frames, markers) guides (NaN = none; all NaN without ``guides``), the
+        Gaussian's std and model."""
         observed = self.take.observed
         out, guide = [self.world], [self.std**2]
         for future in self.others:
             estimate, member_guide = future.result()
             out.append(np.where(observed[..., None], np.nan, estimate))
             guide.append(np.full(observed.shape, np.nan) if member_guide is None else member_guide)
-        return np.stack(out), np.stack(guide), self.std, self.model
+        guide = np.stack(guide) if guides else np.full((len(out), *observed.shape), np.nan)
+        return np.stack(out), guide, self.std, self.model
