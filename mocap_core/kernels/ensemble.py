@@ -32,11 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap_core.kernels.continuity import pinned_distance
+from mocap_core.kernels.scaled_correlation import ScaledCorrelation
 from mocap_core.take import gap_runs
 
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
 N_BINS = len(_BIN_EDGES_S) + 1  # distance bins of the error model
-COMBINE_CHUNK = 65536  # samples combined at once: bounds the (samples, K, K) work arrays
+COMBINE_CHUNK = 65536  # samples combined at once: bounds the work arrays
 
 
 def gap_ids(mask: np.ndarray) -> np.ndarray:
@@ -128,8 +129,8 @@ class ErrorModel:
         observed, expected = np.full(base.shape, np.nan), np.full(base.shape, np.nan)
         for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, base):
             observed[:, part] = ((estimates[:, part] - mixed[None]) ** 2).mean(axis=2)
-            cov_weight = np.einsum("skl,sl->sk", cov, weight)  # (S w) per sample
-            own = cov.diagonal(axis1=1, axis2=2)
+            cov_weight = cov.times(weight)  # (S w) per sample
+            own = cov.diagonal()
             due = own - 2 * cov_weight + np.einsum("sk,sk->s", weight, cov_weight)[:, None]
             expected[:, part] = np.where(available.T, np.maximum(due, 1e-12 * own), np.nan).T  # round-off floor
         ok = np.isfinite(observed) & np.isfinite(expected)
@@ -146,14 +147,15 @@ class ErrorModel:
         n = len(bins)
         combined, variance, spread = np.full((n, 3), np.nan), np.full(n, np.nan), np.zeros((2, n))
         for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, scale):
-            spread[:, part] = _spread_terms(estimates[:, part], mixed, weight, cov)
+            quadratic = cov.quadratic(weight)
+            spread[:, part] = _spread_terms(estimates[:, part], mixed, weight, cov.diagonal(), quadratic)
             some = available.any(axis=0)
             combined[part][some] = mixed[some]
-            variance[part][some] = (self.calibration[bins[part]] * np.einsum("sk,skl,sl->s", weight, cov, weight))[some]
+            variance[part][some] = (self.calibration[bins[part]] * quadratic)[some]
         return combined, variance, None if gaps is None else _gap_ratio(*spread, gaps)
 
     def _parts(self, estimates, bins, markers, guide, scale):
-        """For parts of at most ``COMBINE_CHUNK`` samples (bounding the (s, K, K) arrays): the
+        """For parts of at most ``COMBINE_CHUNK`` samples (bounding the work arrays): the
         part, and its availability, weights, error covariance (see ``_weights``) and combination."""
         for part in (slice(at, at + COMBINE_CHUNK) for at in range(0, len(bins), COMBINE_CHUNK)):
             part_scale = None if scale is None else np.broadcast_to(scale, estimates.shape[:2])[:, part]
@@ -164,7 +166,7 @@ class ErrorModel:
 
     def _weights(self, estimates, bins, markers, guide, scale=None):
         """Which estimators have an estimate (K, s), the minimum-variance weights (s, K) and
-        the error covariance (s, K, K)."""
+        the error covariance (``ScaledCorrelation``)."""
         k = estimates.shape[0]
         available = ~np.isnan(estimates[..., 0])  # (K, s)
         var = self.variances(bins, markers, guide) * (1.0 if scale is None else scale)
@@ -179,9 +181,8 @@ class ErrorModel:
         both = group_available[:, :, None] & group_available[:, None, :]
         eye = np.eye(k, dtype=bool)
         masked = np.where(both | eye, self.correlation[groups // 2**k], 0.0) + 1e-12 * eye  # (groups, K, K)
-        inverse = np.linalg.inv(masked)[index.ravel()]
-        cov = masked[index.ravel()] * std.T[:, :, None] * std.T[:, None, :]  # (s, K, K)
-        inv_one = np.where(available.T, np.einsum("skl,sl->sk", inverse, 1.0 / std.T) / std.T, 0.0)  # (s, K)
+        cov = ScaledCorrelation(std.T, masked, index.ravel())
+        inv_one = np.where(available.T, cov.solve(np.ones((len(bins), k))), 0.0)  # (s, K)
         total = inv_one.sum(axis=1)
         weight = inv_one / np.where(total > 0, total, 1.0)[:, None]
         weight = np.maximum(weight, 0.0)  # no extrapolation beyond the estimators: negative weights
@@ -190,11 +191,12 @@ class ErrorModel:
         return available, weight, cov
 
 
-def _spread_terms(estimates, combined, weight, cov) -> np.ndarray:
-    """(2, s) the estimators' observed and expected spread around their combination."""
+def _spread_terms(estimates, combined, weight, variances, quadratic) -> np.ndarray:
+    """(2, s) the estimators' observed and expected spread around their combination (``variances``
+    (s, K) their error variances, ``quadratic`` (s,) the combination's, wᵀ S w)."""
     deviation = (np.nan_to_num(estimates - combined[None]) ** 2).mean(axis=2)  # (K, s)
     observed = (weight.T * deviation).sum(axis=0)
-    expected = (weight * cov.diagonal(axis1=1, axis2=2)).sum(axis=1) - np.einsum("sk,skl,sl->s", weight, cov, weight)
+    expected = (weight * variances).sum(axis=1) - quadratic
     return np.stack([observed, expected])
 
 
