@@ -85,7 +85,7 @@ class AdaptiveFiller(BodyPoseFiller):
         calibration: str = "shares",
         spread_guide: bool = True,
         robust_gap_weights: bool = True,
-        warm_em_iterations: int = 20,
+        warm_em_iterations: int = 40,
         accelerated_em: bool = True,
         error_guides: bool = True,
         prior_estimator: bool = True,
