@@ -30,10 +30,12 @@ def n_for_share(values: np.ndarray, share: float) -> int:
     return int(np.searchsorted(np.cumsum(values), share * total - 1e-12 * total) + 1) if total > 0 else 1
 
 
-def linear_fill(x: np.ndarray, seen: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """Each marker's gaps by linear interpolation in ``frames`` (constant beyond its ends)."""
+def linear_fill(x: np.ndarray, seen: np.ndarray, frames: np.ndarray, wanted: np.ndarray | None = None) -> np.ndarray:
+    """Each marker's gaps by linear interpolation in ``frames`` (constant beyond its ends); only
+    the markers ``wanted`` (markers,) if given."""
     out = x.copy()
-    for j in np.flatnonzero(~seen.all(axis=0) & seen.any(axis=0)):
+    gapped = ~seen.all(axis=0) & seen.any(axis=0)
+    for j in np.flatnonzero(gapped if wanted is None else gapped & wanted):
         s = seen[:, j]
         for c in range(3):
             out[~s, j, c] = np.interp(frames[~s], frames[s], x[s, j, c])
@@ -57,8 +59,11 @@ def fill_by_take_pca(
     (frames, markers) samples observed originally, ``dist`` the (markers, markers) mean distances,
     ``start`` a first guess (NaN where none) instead of linear interpolation."""
     n = len(seen)
-    est = linear_fill(out, ~np.isnan(out[:, :, 0]), frames.astype(float))
-    if start is not None:  # a better first guess where one is given
+    gaps = np.isnan(out[:, :, 0])
+    # linear interpolation where no better first guess is given
+    wanted = None if start is None else (gaps & np.isnan(start).any(axis=2)).any(axis=0)
+    est = linear_fill(out, ~gaps, frames.astype(float), wanted)
+    if start is not None:
         est = np.where(np.isnan(out) & ~np.isnan(start), start, est)
     weight = np.exp(-(dist**2) / (2 * scale_mm**2))
     np.fill_diagonal(weight, 1.0)  # a marker seen only between the sampled frames has a NaN distance row
