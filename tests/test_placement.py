@@ -123,7 +123,8 @@ def test_an_estimator_without_estimates_leaves_the_combination_unchanged():
 
 
 def test_the_combination_in_parts_equals_the_combination_at_once(monkeypatch):
-    """Samples are combined in parts to bound the (samples, K, K) arrays; the parts must not show."""
+    """Samples are combined in parts to bound the work arrays; the parts must not show (beyond
+    round-off: the grouped products of ``ScaledCorrelation`` sum in another order)."""
     from mocap_core.kernels import ensemble
 
     rng = np.random.default_rng(1)
@@ -140,5 +141,5 @@ def test_the_combination_in_parts_equals_the_combination_at_once(monkeypatch):
     monkeypatch.setattr(ensemble, "COMBINE_CHUNK", 37)
     parts = model.combine_with_spread(estimates, bins, markers, guide, gaps=gaps)
     for a, b in zip(whole, parts, strict=True):
-        np.testing.assert_array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
     assert np.isnan(whole[0][7]).all() and np.isnan(whole[1][7])
