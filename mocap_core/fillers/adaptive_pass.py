@@ -69,6 +69,8 @@ class PendingPass:
         for future in self.others:
             estimate, member_guide = future.result()
             out.append(np.where(observed[..., None], np.nan, estimate))
-            guide.append(np.full(observed.shape, np.nan) if member_guide is None else member_guide)
-        guide = np.stack(guide) if guides else np.full((len(out), *observed.shape), np.nan)
-        return np.stack(out), guide, self.std, self.model
+            guide.append(member_guide)
+        if not guides:
+            return np.stack(out), np.full((len(out), *observed.shape), np.nan), self.std, self.model
+        guide = [np.full(observed.shape, np.nan) if g is None else g for g in guide]
+        return np.stack(out), np.stack(guide), self.std, self.model

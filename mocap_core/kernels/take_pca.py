@@ -64,7 +64,7 @@ def fill_by_take_pca(
     wanted = None if start is None else (gaps & np.isnan(start).any(axis=2)).any(axis=0)
     est = linear_fill(out, ~gaps, frames.astype(float), wanted)
     if start is not None:
-        est = np.where(np.isnan(out) & ~np.isnan(start), start, est)
+        est = np.where(gaps[..., None] & ~np.isnan(start), start, est)
     weight = np.exp(-(dist**2) / (2 * scale_mm**2))
     np.fill_diagonal(weight, 1.0)  # a marker seen only between the sampled frames has a NaN distance row
     groups = pattern_groups(~seen)  # which markers each frame sees
