@@ -41,6 +41,7 @@ def _batches(stats: list, d: int) -> list[dict]:
             to_mm = m_idx[:, :, None] * d + m_idx[:, None, :]
             flat = np.concatenate([to_mo.ravel(), to_om.ravel(), to_mm.ravel()])
             batch = {"m": m_idx, "o": o_idx, "count": np.array(counts, dtype=float), "flat": flat}
+            batch |= {"mm": to_mm, "mo": to_mo}  # flat gathers of the precision: faster than 2-D fancy indexing
             batches.append(batch | {"s_o": np.stack(sums), "s_oo": np.stack(scatters)})
     return batches
 
@@ -49,8 +50,9 @@ def _expected_moments(batch: dict, mu: np.ndarray, precision: np.ndarray, d: int
     """The batch's expected sums (d,) and second moments (d, d) of its missing coordinates
     (with their cross terms) under the current model, added over its patterns."""
     m_idx, o_idx, count = batch["m"], batch["o"], batch["count"]
-    cond = precision_matrix(precision[m_idx[:, :, None], m_idx[:, None, :]])
-    gain_t = -cond @ precision[m_idx[:, :, None], o_idx[:, None, :]]  # (p, m, o)
+    flat_precision = precision.ravel()
+    cond = precision_matrix(flat_precision.take(batch["mm"]))
+    gain_t = -cond @ flat_precision.take(batch["mo"])  # (p, m, o)
     offset = mu[m_idx] - np.einsum("pmo,po->pm", gain_t, mu[o_idx])
     g_s = np.einsum("pmo,po->pm", gain_t, batch["s_o"])
     s_oo_gain = batch["s_oo"] @ gain_t.transpose(0, 2, 1)  # (p, o, m)
