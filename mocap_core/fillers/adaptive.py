@@ -44,7 +44,7 @@ from concurrent.futures import Executor
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from mocap_core.fillers.adaptive_pass import InlineExecutor, PendingPass, executor_for
+from mocap_core.fillers.adaptive_pass import InlineExecutor, PendingPass, combine_split, executor_for
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.fillers.trial_pca import TrialPCAFiller
@@ -246,18 +246,17 @@ class AdaptiveFiller(BodyPoseFiller):
             if proxied is not None:
                 unseen_model = self._validated(check, proxies, proxied, robust=False)[0] or errors_model
             estimates, guide, std, _ = real.result(self.error_guides)
-        world, std = estimates[0].copy(), std.copy()
-        bins = distance_bins(take.observed, take.frame_rate)
-        for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
-            if model_ is None:
-                continue
-            t, i = np.nonzero(~take.observed & part[None, :])
-            scale = None if factors is None else factors[:, real_gaps[t, i]]
-            combined, variance = model_.combine(
-                estimates[:, t, i], bins[t, i], i, guide[:, t, i], scale, real_gaps[t, i]
-            )
-            world[t, i] = combined
-            std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
+            world, std = estimates[0].copy(), std.copy()
+            bins = distance_bins(take.observed, take.frame_rate)
+            for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
+                if model_ is None:
+                    continue
+                t, i = np.nonzero(~take.observed & part[None, :])
+                scale = None if factors is None else factors[:, real_gaps[t, i]]
+                args = estimates[:, t, i], bins[t, i], i, guide[:, t, i], scale, real_gaps[t, i]
+                combined, variance = combine_split(pool, model_, *args)
+                world[t, i] = combined
+                std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
     def _validated(self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps: int = 0, robust=True):

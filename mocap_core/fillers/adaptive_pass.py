@@ -5,7 +5,8 @@ The Gaussian (whose model the next pass starts from) and the affine member run w
 is started; rigid bridging, the trained prior's estimate, the placement and the take-only PCA
 go to a helper thread (the real pass's first three before anything else: the helper is free
 until the validation pass's Gaussian is done). With ``InlineExecutor`` everything runs at
-once on the calling thread. The members are independent, so the fills are identical either way."""
+once on the calling thread. The members are independent, so the fills are identical either way.
+The final combination also runs in two halves by marker, one on a helper (``combine_split``)."""
 
 from __future__ import annotations
 
@@ -74,3 +75,27 @@ class PendingPass:
             return np.stack(out), np.full((len(out), *observed.shape), np.nan), self.std, self.model
         guide = [np.full(observed.shape, np.nan) if g is None else g for g in guide]
         return np.stack(out), np.stack(guide), self.std, self.model
+
+
+def combine_split(pool: Executor, error_model, estimates, bins, markers, guide, scale=None, gaps=None):
+    """``error_model.combine`` of the samples, those of every other marker (by sample count) on
+    ``pool``: a sample's combination depends on its own gap only (gaps are per marker), so the
+    halves equal the whole up to round-off."""
+    counts = np.bincount(markers)
+    other = np.zeros(len(counts), dtype=bool)
+    other[np.argsort(-counts, kind="stable")[1::2]] = True
+    halves = [np.flatnonzero(~other[markers]), np.flatnonzero(other[markers])]
+
+    def part(rows):
+        part_scale = None if scale is None else scale[:, rows]
+        part_gaps = None if gaps is None else gaps[rows]
+        return error_model.combine(estimates[:, rows], bins[rows], markers[rows], guide[:, rows], part_scale, part_gaps)
+
+    if not len(bins):
+        return error_model.combine(estimates, bins, markers, guide, scale, gaps)
+    helped = pool.submit(part, halves[1])
+    own = part(halves[0])
+    combined, variance = np.empty((len(bins), 3)), np.empty(len(bins))
+    for rows, (c, v) in zip(halves, (own, helped.result()), strict=True):
+        combined[rows], variance[rows] = c, v
+    return combined, variance
