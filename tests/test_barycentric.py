@@ -78,8 +78,8 @@ def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_mod
 def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_estimate(liu_model_small, sample_takes):
     """A marker hidden for the whole take: rigid bridging has no estimate, and the Gaussian's
     and the affine member's errors are still correlated as measured on the samples they share."""
-    from mocap_core.kernels.ensemble import _pairwise_correlation
     from mocap_core.kernels.rigid import distance_spread
+    from mocap_core.kernels.scaled_correlation import pairwise_correlation
 
     take = sample_takes["85_02.c3d"]
     removed = np.zeros(take.observed.shape, dtype=bool)
@@ -91,7 +91,7 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     t, i = np.nonzero(removed & take.observed)
     errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()
-    corr = _pairwise_correlation(errors)
+    corr = pairwise_correlation(errors)
     a, b = errors[0].ravel(), errors[1].ravel()
     direct = (a @ b) / np.sqrt((a @ a) * (b @ b))
     assert abs(corr[0, 1] - 0.99 * direct) < 0.02, (corr[0, 1], direct)

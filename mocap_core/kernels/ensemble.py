@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap_core.kernels.continuity import pinned_distance
-from mocap_core.kernels.scaled_correlation import ScaledCorrelation
+from mocap_core.kernels.scaled_correlation import ScaledCorrelation, pairwise_correlation
 from mocap_core.take import gap_runs
 
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
@@ -98,9 +98,15 @@ class ErrorModel:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
         return self.bin_mse[:, bins] * self.marker_factor[:, markers] * self._adjust(bins, guide)
 
-    def _adjust(self, bins: np.ndarray, guide: np.ndarray) -> np.ndarray:
-        rel = guide / self.guide_centre[:, bins]
-        return np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** self.exponent[:, None]
+    def _adjust(self, bins: np.ndarray, guide: np.ndarray, rows=None) -> np.ndarray:
+        """(K, s), or the estimators ``rows`` of it, ``(guide / centre) ** g`` (1 where g is 0 or no guide)."""
+        rows = range(len(self.exponent)) if rows is None else rows
+        out = np.ones((len(rows), len(bins)))
+        for at, e in enumerate(rows):
+            if self.exponent[e] != 0.0:  # most members: no guide, or no slope on it
+                rel = guide[e] / self.guide_centre[e, bins]
+                out[at] = np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** self.exponent[e]
+        return out
 
     def combine(self, estimates, bins, markers, guide, scale=None, gaps=None) -> tuple[np.ndarray, np.ndarray]:
         """``estimates`` (K, s, 3), NaN where an estimator has none, and each estimator's
@@ -260,7 +266,7 @@ def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) 
             exponent[e] = float(np.clip((dq * de).sum() / max(float((dq * dq).sum()), 1e-12), 0.0, 1.0))
             centre[e] = np.exp(fill_empty_bins(q_mean, np.bincount(b_u, minlength=n_bins)))
         partial = ErrorModel(bin_mse, factor, np.zeros((n_bins, k, k)), np.ones(n_bins), exponent, centre)
-        adjusted = sq[e, ok] / partial._adjust(bins[ok], guide[:, ok])[e]
+        adjusted = sq[e, ok] / partial._adjust(bins[ok], guide[:, ok], [e])[0]
         sums = np.bincount(bins[ok], weights=adjusted, minlength=n_bins)
         bin_mse[e] = np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-6)
         ratio = adjusted / bin_mse[e, bins[ok]]
@@ -274,27 +280,5 @@ def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) 
     var = model.variances(bins, markers, guide)  # (K, s)
     z = errors / np.sqrt(var)[..., None]  # (K, s, 3)
     for b in range(n_bins):
-        model.correlation[b] = _pairwise_correlation(z[:, bins == b])
+        model.correlation[b] = pairwise_correlation(z[:, bins == b])
     return model
-
-
-def _pairwise_correlation(z: np.ndarray, min_samples: int = 10) -> np.ndarray:
-    """(K, K) correlation of the estimators' normalised errors ``z`` (K, s, 3), each pair over
-    the samples where both have an estimate (an estimator without estimates in a bin, such as
-    rigid bridging for a marker the take never shows, must not hide how alike the others
-    are); 0 for pairs with fewer than ``min_samples``; shrunk a little and kept positive
-    definite."""
-    k = z.shape[0]
-    both = ~np.isnan(z[..., 0])  # (K, s)
-    zz = np.where(both[..., None], z, 0.0).reshape(k, -1)
-    cross = zz @ zz.T
-    count = both.astype(float) @ both.T.astype(float)
-    sq = (zz**2) @ np.repeat(both, z.shape[2], axis=1).T.astype(float)  # sq[j, l]: z_j^2 where l is seen
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cross / np.sqrt(sq * sq.T)
-    corr = np.where((count >= min_samples) & np.isfinite(corr), corr, 0.0)
-    np.fill_diagonal(corr, 1.0)
-    lam, vec = np.linalg.eigh(0.5 * (corr + corr.T))
-    corr = (vec * np.maximum(lam, 1e-3)) @ vec.T
-    d = np.sqrt(np.diag(corr))
-    return 0.99 * corr / np.outer(d, d) + 0.01 * np.eye(k)
