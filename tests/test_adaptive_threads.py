@@ -64,3 +64,40 @@ def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_
     assert calls[0] != threading.get_ident()
     with pytest.raises(ValueError, match="n_threads"):
         AdaptiveFiller(prior_model=liu_model_small, n_threads=0).fill(gapped)
+
+
+def test_the_final_combination_in_halves_by_marker_equals_the_whole():
+    """``combine_split`` combines every other marker's samples on a helper; with robust gap
+    weights, the spread guide and a guide slope on, each sample's result depends on its own
+    gap only, so the halves must give the whole combination (to round-off)."""
+    from mocap_core.fillers.adaptive_pass import combine_split
+    from mocap_core.kernels.ensemble import N_BINS, ErrorModel
+
+    rng = np.random.default_rng(3)
+    k, s, n_markers = 4, 900, 7
+    markers = rng.integers(0, n_markers, s)
+    bins = rng.integers(0, N_BINS, s)
+    gaps = markers * 10 + rng.integers(0, 4, s)  # gaps belong to one marker, as in a take
+    corr = np.tile(0.3 * np.ones((k, k)) + 0.7 * np.eye(k), (N_BINS, 1, 1))
+    model = ErrorModel(
+        rng.uniform(1.0, 40.0, (k, N_BINS)),
+        rng.uniform(0.5, 2.0, (k, n_markers)),
+        corr,
+        rng.uniform(0.8, 1.5, N_BINS),
+        np.array([0.6, 1.0, 0.0, 0.0]),  # a fitted slope, a slope of 1, no guide
+        rng.uniform(1.0, 9.0, (k, N_BINS)),
+        spread_exponent=0.5,
+        spread_centre=1.2,
+        robust_gaps=True,
+    )
+    estimates = rng.normal(size=(k, s, 3)) * 10
+    estimates[3, ::4] = np.nan
+    guide = np.vstack([rng.uniform(0.5, 20.0, (2, s)), np.full((2, s), np.nan)])
+    scale = rng.uniform(0.5, 2.0, (k, s))
+    whole = model.combine(estimates, bins, markers, guide, scale, gaps)
+    with executor_for(2) as pool:
+        for executor in (pool, InlineExecutor()):
+            halves = combine_split(executor, model, estimates, bins, markers, guide, scale, gaps)
+            for a, b in zip(whole, halves, strict=True):
+                np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
+    assert np.isfinite(whole[1]).all()

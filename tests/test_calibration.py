@@ -26,3 +26,25 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
         return abs(100 * np.mean(z < 1) - 68) + abs(100 * np.mean(z < 2) - 95)
 
     assert deviation(True) < 0.9 * deviation(False), (deviation(True), deviation(False))
+
+
+def test_the_guide_factor_is_the_power_of_the_guide_over_its_centre_per_member():
+    """``ErrorModel._adjust`` skips the members without a slope; the others get (q / centre) ** g,
+    1 where q is missing or not positive."""
+    from mocap_core.kernels.ensemble import N_BINS, ErrorModel
+
+    rng = np.random.default_rng(4)
+    k, s = 3, 50
+    bins = rng.integers(0, N_BINS, s)
+    centre = rng.uniform(1.0, 5.0, (k, N_BINS))
+    exponent = np.array([0.4, 0.0, 1.0])
+    ones = np.ones((k, N_BINS))
+    model = ErrorModel(ones, np.ones((k, 2)), np.ones((N_BINS, k, k)), np.ones(N_BINS), exponent, centre)
+    guide = rng.uniform(0.1, 10.0, (k, s))
+    guide[0, :5] = np.nan
+    guide[2, 5:8] = -1.0
+    expected = (guide / centre[:, bins]) ** exponent[:, None]
+    expected[0, :5] = 1.0
+    expected[2, 5:8] = 1.0
+    np.testing.assert_allclose(model._adjust(bins, guide), expected, rtol=1e-14)
+    np.testing.assert_allclose(model._adjust(bins, guide, [2]), expected[2:], rtol=1e-14)
