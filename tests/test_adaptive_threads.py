@@ -101,3 +101,27 @@ def test_the_final_combination_in_halves_by_marker_equals_the_whole():
             for a, b in zip(whole, halves, strict=True):
                 np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
     assert np.isfinite(whole[1]).all()
+
+
+def test_the_fill_is_the_same_with_the_combination_in_one_piece(liu_model_small, sample_takes, monkeypatch):
+    """The filler's halves against one ``combine`` of all the samples, on a real take with gaps
+    and a marker it never shows."""
+    import mocap_core.fillers.adaptive as adaptive
+
+    take = sample_takes["85_02.c3d"]
+    gapped = _gapped(take, 10)
+    never_seen = np.zeros(take.observed.shape, dtype=bool)
+    never_seen[:, CMU41.index("LTHI")] = True
+    case = gapped.with_missing(never_seen & gapped.observed)
+    halves = AdaptiveFiller(prior_model=liu_model_small).fill(case)
+    calls = []
+
+    def at_once(pool, error_model, *args):
+        calls.append(len(args[1]))
+        return error_model.combine(*args)
+
+    monkeypatch.setattr(adaptive, "combine_split", at_once)
+    whole = AdaptiveFiller(prior_model=liu_model_small).fill(case)
+    assert len(calls) == 2 and min(calls) > 0  # the seen markers' gaps and the never-seen one
+    np.testing.assert_allclose(halves.take.positions, whole.take.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(halves.std_mm, whole.std_mm, rtol=1e-12, atol=0)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.kernels.ensemble import ErrorModel
 from mocap_core.take import Take
 
 
@@ -77,25 +78,33 @@ class PendingPass:
         return np.stack(out), np.stack(guide), self.std, self.model
 
 
-def combine_split(pool: Executor, error_model, estimates, bins, markers, guide, scale=None, gaps=None):
+def combine_split(
+    pool: Executor,
+    error_model: ErrorModel,
+    estimates: np.ndarray,
+    bins: np.ndarray,
+    markers: np.ndarray,
+    guide: np.ndarray,
+    scale: np.ndarray | None = None,
+    gaps: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """``error_model.combine`` of the samples, those of every other marker (by sample count) on
-    ``pool``: a sample's combination depends on its own gap only (gaps are per marker), so the
-    halves equal the whole up to round-off."""
+    ``pool``. A sample's combination depends on its own gap only, so the halves equal the whole
+    up to round-off, provided no gap holds samples of two markers (``kernels.ensemble.gap_ids``)."""
     counts = np.bincount(markers)
-    other = np.zeros(len(counts), dtype=bool)
-    other[np.argsort(-counts, kind="stable")[1::2]] = True
-    halves = [np.flatnonzero(~other[markers]), np.flatnonzero(other[markers])]
-
-    def part(rows):
-        part_scale = None if scale is None else scale[:, rows]
-        part_gaps = None if gaps is None else gaps[rows]
-        return error_model.combine(estimates[:, rows], bins[rows], markers[rows], guide[:, rows], part_scale, part_gaps)
-
-    if not len(bins):
+    on_helper = np.zeros(len(counts), dtype=bool)
+    on_helper[np.argsort(-counts, kind="stable")[1::2]] = True
+    here, there = np.flatnonzero(~on_helper[markers]), np.flatnonzero(on_helper[markers])
+    if not len(there):  # one marker (or none): nothing to share
         return error_model.combine(estimates, bins, markers, guide, scale, gaps)
-    helped = pool.submit(part, halves[1])
-    own = part(halves[0])
+
+    def combine_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rows_scale = None if scale is None else scale[:, rows]
+        rows_gaps = None if gaps is None else gaps[rows]
+        return error_model.combine(estimates[:, rows], bins[rows], markers[rows], guide[:, rows], rows_scale, rows_gaps)
+
+    helped = pool.submit(combine_rows, there)
     combined, variance = np.empty((len(bins), 3)), np.empty(len(bins))
-    for rows, (c, v) in zip(halves, (own, helped.result()), strict=True):
-        combined[rows], variance[rows] = c, v
+    for rows, (rows_combined, rows_variance) in ((here, combine_rows(here)), (there, helped.result())):
+        combined[rows], variance[rows] = rows_combined, rows_variance
     return combined, variance

@@ -151,7 +151,7 @@ class ErrorModel:
         their combination (weighted mean squared deviation) over how far their error model
         expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
         n = len(bins)
-        combined, variance, spread = np.full((n, 3), np.nan), np.full(n, np.nan), np.zeros((2, n))
+        combined, variance, spread = np.full((n, 3), np.nan), np.full(n, np.nan), np.zeros((3, n))
         for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, scale):
             quadratic = cov.quadratic(weight)
             spread[:, part] = _spread_terms(estimates[:, part], mixed, weight, cov.diagonal(), quadratic)
@@ -198,21 +198,23 @@ class ErrorModel:
 
 
 def _spread_terms(estimates, combined, weight, variances, quadratic) -> np.ndarray:
-    """(2, s) the estimators' observed and expected spread around their combination (``variances``
+    """(3, s) the estimators' observed and expected spread around their combination, and the
+    weighted mean of their variances that the expected one is a difference of (``variances``
     (s, K) their error variances, ``quadratic`` (s,) the combination's, wᵀ S w)."""
     deviation = (np.nan_to_num(estimates - combined[None]) ** 2).mean(axis=2)  # (K, s)
     observed = (weight.T * deviation).sum(axis=0)
-    expected = (weight * variances).sum(axis=1) - quadratic
-    return np.stack([observed, expected])
+    weighted = (weight * variances).sum(axis=1)
+    return np.stack([observed, weighted - quadratic, weighted])
 
 
-def _gap_ratio(observed, expected, gaps) -> np.ndarray:
-    """(s,) per sample, its gap's observed over expected spread of the estimators."""
+def _gap_ratio(observed, expected, weighted, gaps) -> np.ndarray:
+    """(s,) per sample, its gap's observed over expected spread of the estimators; NaN where the
+    expected spread is round-off of the gap's own variances (one member: w = 1, Σ w S - wᵀ S w = 0)."""
     if len(gaps) == 0:
         return np.zeros(0)
-    (obs_sum, exp_sum), index = _per_gap_sums(np.stack([observed, expected]), gaps)
+    (obs_sum, exp_sum, own_sum), index = _per_gap_sums(np.stack([observed, expected, weighted]), gaps)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(exp_sum > 1e-12 * max(float(exp_sum.max()), 1e-300), obs_sum / exp_sum, np.nan)[index]
+        return np.where(exp_sum > 1e-12 * own_sum, obs_sum / exp_sum, np.nan)[index]
 
 
 def _per_gap_sums(values: np.ndarray, gaps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

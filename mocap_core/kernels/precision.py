@@ -41,7 +41,8 @@ def _batches(stats: list, d: int) -> list[dict]:
             to_mm = m_idx[:, :, None] * d + m_idx[:, None, :]
             flat = np.concatenate([to_mo.ravel(), to_om.ravel(), to_mm.ravel()])
             batch = {"m": m_idx, "o": o_idx, "count": np.array(counts, dtype=float), "flat": flat}
-            batch |= {"mm": to_mm, "mo": to_mo}  # flat gathers of the precision: faster than 2-D fancy indexing
+            # views of ``flat`` for gathering the precision's blocks: faster than 2-D fancy indexing
+            batch |= {"mo": flat[: to_mo.size].reshape(to_mo.shape), "mm": flat[-to_mm.size :].reshape(to_mm.shape)}
             batches.append(batch | {"s_o": np.stack(sums), "s_oo": np.stack(scatters)})
     return batches
 
