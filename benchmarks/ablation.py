@@ -46,6 +46,7 @@ _BASE = dict(
     barycentric_estimator=False,
     take_pca_estimator=False,
     placement_estimator=False,
+    border_offset_s=0.0,
 )
 VARIANTS = {
     # each part alone on top of the trained prior's Gaussian
@@ -58,6 +59,7 @@ VARIANTS = {
     "affine + self-validation alone": _BASE | dict(barycentric_estimator=True),
     "take PCA + self-validation alone": _BASE | dict(take_pca_estimator=True),
     "learnt placement + self-validation alone": _BASE | dict(placement_estimator=True),
+    "border offsets alone": _BASE | dict(border_offset_s=0.25),
     # the full filler without one part
     "session 2 default: no affine or take PCA": dict(barycentric_estimator=False, take_pca_estimator=False),
     "no affine estimator": dict(barycentric_estimator=False),
@@ -70,6 +72,7 @@ VARIANTS = {
     "no error guides": dict(error_guides=False),
     "no prior model's estimate": dict(prior_estimator=False),
     "no learnt placement": dict(placement_estimator=False),
+    "no border offsets": dict(border_offset_s=0.0),
     "adaptive": {},
 }
 

@@ -31,8 +31,9 @@ def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():
 
 
 def test_robust_gap_weights_help_on_a_held_out_subject(liu_model, held_out):
-    """LOSO seed 0, cmu41 N=5-20: 16.8/19.1/21.8/38.9/52.4 -> 16.4/18.4/20.9/37.6/51.3 mm; here on 85_02
-    at N=10 and 20 the errors fall by 8 and 5 %."""
+    """LOSO seed 0, cmu41 N=5-20: 16.8/19.1/21.8/38.9/52.4 -> 16.4/18.4/20.9/37.6/51.3 mm (session 10); here
+    on 85_02 at N=10 and 20 the errors fall by 1.9 % together since the border offsets (session 13; 8 and 5 %
+    before them, which take off part of what a member far from the others got wrong)."""
     squares = {True: 0.0, False: 0.0}
     for n_missing in (10, 20):
         removed = window_gaps(held_out.n_frames, held_out.n_markers, n_missing, 120, 0) & held_out.observed
@@ -40,4 +41,4 @@ def test_robust_gap_weights_help_on_a_held_out_subject(liu_model, held_out):
         for robust in squares:
             filled = AdaptiveFiller(prior_model=liu_model, robust_gap_weights=robust).fill(gapped).take.positions
             squares[robust] += rmse_per_marker(held_out.positions, filled, removed) ** 2
-    assert squares[True] < 0.97**2 * squares[False], squares
+    assert squares[True] < 0.99**2 * squares[False], squares

@@ -9,11 +9,9 @@ the take itself; spline for very short gaps; a standard deviation for every fill
    missing). Model std: the conditional one, scaled by the border residuals, shrunk near the borders
    (``residual_time_s``), times ``std_inflation``.
 2. Affine (``barycentric_estimator``, ``kernels.barycentric``): the fixed-weight affine combination of the
-   ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body and free of
-   the body frame.
+   ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body, no body frame.
 3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid partners carry the marker
-   across the gap by a weighted least-squares rigid motion from each border, as Vicon's and Qualisys' rigid-body fill
-   do.
+   across the gap by a weighted least-squares rigid motion from each border (as Vicon's, Qualisys' rigid-body fill).
 4. The trained model's global PCA (``prior_estimator``), for what the take cannot say.
 5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from the Gaussian's estimate
    for ``take_pca_iterations``, without the coordinates whose distance weight is below ``take_pca_min_weight``).
@@ -31,10 +29,10 @@ the take itself; spline for very short gaps; a standard deviation for every fill
    pseudo gaps). ``validation_frames`` (default off): self-validation on every k-th frame, at most that many.
    Markers the take never shows get an error model of their own, by hiding for the whole take the seen marker
    nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
-   ``n_threads``: the passes overlap on helper threads (identical fills; ``fillers.adaptive_pass``).
-7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps.
-
-benchmarks/ablation.py measures these switches and ``use_take_statistics``, ``border_correction``, ``error_guides``."""
+   ``n_threads``: the passes overlap on helper threads (identical fills; ``fillers.adaptive_pass``). Every member's
+   offset at the gap borders decays into the gap over ``border_offset_s`` (``kernels.border_offsets``; 0: off).
+7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps. benchmarks/ablation.py measures
+   these switches and ``use_take_statistics``, ``border_correction``, ``error_guides``."""
 
 from __future__ import annotations
 
@@ -99,6 +97,7 @@ class AdaptiveFiller(BodyPoseFiller):
         probe_max_missing_share: float = 0.35,
         probe_prior_gaps: float = 1.0,
         validation_frames: int | None = None,
+        border_offset_s: float = 0.25,
         max_std_mm: float | None = None,
         min_observed_markers: int = 4,
         n_threads: int = 2,
@@ -134,6 +133,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.probe_max_missing_share = probe_max_missing_share
         self.probe_prior_gaps = probe_prior_gaps
         self.validation_frames = validation_frames
+        self.border_offset_s = border_offset_s
         self.max_std_mm = max_std_mm
         self.min_observed_markers = min_observed_markers
         self.n_threads = n_threads
@@ -199,7 +199,8 @@ class AdaptiveFiller(BodyPoseFiller):
             if model is not None:
                 fill = barycentric_fill(take.positions, model, self.barycentric_donors, spread=spread, wanted=wanted)
             others["affine"] = InlineExecutor().submit(lambda: fill)
-        return PendingPass(take, world, std, model, [others[m] for m in members[1:]])
+        offset = self.border_offset_s * take.frame_rate if self.border_offset_s > 0 else None
+        return PendingPass(take, world, std, model, [others[m] for m in members[1:]], offset)
 
     def _members(self) -> list[str]:
         """The estimators switched on, the Gaussian first."""

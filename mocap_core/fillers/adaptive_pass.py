@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.kernels.border_offsets import gap_borders, remove_border_offsets
 from mocap_core.kernels.ensemble import ErrorModel
 from mocap_core.take import Take
 
@@ -61,17 +62,21 @@ class PendingPass:
     std: np.ndarray  # (frames, markers) its model std
     model: object  # its fitted pose model (None where no frame had enough markers)
     others: list[Future]
+    offset_frames: float | None = None  # each member's border offsets decay over this many frames
 
     def result(self, guides: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
-        """(K, frames, markers, 3) estimates of the missing samples (NaN where a member has
-        none), (K, frames, markers) guides (NaN = none; all NaN without ``guides``), the
-        Gaussian's std and model."""
+        """(K, frames, markers, 3) estimates of the missing samples (NaN where a member has none;
+        with ``offset_frames``, ``kernels.border_offsets`` applied), (K, frames, markers) guides
+        (NaN = none; all NaN without ``guides``), the Gaussian's std and model."""
         observed = self.take.observed
         out, guide = [self.world], [self.std**2]
         for future in self.others:
             estimate, member_guide = future.result()
             out.append(np.where(observed[..., None], np.nan, estimate))
             guide.append(member_guide)
+        if self.offset_frames is not None:  # before the error model sees them, in both passes
+            borders = gap_borders(self.take.positions, observed)
+            out = [remove_border_offsets(estimate, borders, self.offset_frames) for estimate in out]
         if not guides:
             return np.stack(out), np.full((len(out), *observed.shape), np.nan), self.std, self.model
         guide = [np.full(observed.shape, np.nan) if g is None else g for g in guide]

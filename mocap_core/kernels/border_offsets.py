@@ -1,0 +1,61 @@
+"""Border offsets: an estimate that starts a gap away from where the marker just was is off by
+about as much in the gap's first frames.
+
+At each border of a gap, the observed trajectory extrapolated by one frame (constant velocity
+from the two observed frames next to the gap) says where the marker is in the gap's first
+(or last) frame. The estimate's offset from there is taken off, decaying into the gap as
+exp(-frames from that border / tau). A border without two observed frames next to it (the
+take's ends, a marker seen for a single frame) corrects nothing; nor does a gap with no
+estimate at its border frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Borders:
+    """Every missing sample (``frames``, ``markers``), its gap's first frame ``start`` and stop
+    ``stop`` (exclusive), and the observed trajectory extrapolated into the gap's first and last
+    frames (``(s, 3)``, NaN where that border has no two observed frames)."""
+
+    frames: np.ndarray
+    markers: np.ndarray
+    start: np.ndarray
+    stop: np.ndarray
+    entry: np.ndarray
+    exit: np.ndarray
+
+
+def gap_borders(positions: np.ndarray, observed: np.ndarray) -> Borders:
+    """The borders of every gap of ``positions`` (frames, markers, 3), ``observed`` (frames, markers)."""
+    n = len(observed)
+    index = np.arange(n)[:, None]
+    last_seen = np.maximum.accumulate(np.where(observed, index, -1), axis=0)
+    next_seen = np.minimum.accumulate(np.where(observed, index, n)[::-1], axis=0)[::-1]
+    t, i = np.nonzero(~observed)
+    start, stop = last_seen[t, i] + 1, next_seen[t, i]
+
+    def extrapolated(edge: np.ndarray, away: int) -> np.ndarray:
+        """From the observed frame ``edge`` and the one beyond it (``edge + away``)."""
+        beyond = edge + away
+        usable = (edge >= 0) & (edge < n) & (beyond >= 0) & (beyond < n)
+        edge, beyond = np.clip(edge, 0, n - 1), np.clip(beyond, 0, n - 1)
+        usable &= observed[beyond, i]
+        return np.where(usable[:, None], 2 * positions[edge, i] - positions[beyond, i], np.nan)
+
+    return Borders(t, i, start, stop, extrapolated(start - 1, -1), extrapolated(stop, 1))
+
+
+def remove_border_offsets(estimate: np.ndarray, borders: Borders, tau_frames: float) -> np.ndarray:
+    """``estimate`` (frames, markers, 3) with each gap's border offsets taken off (see the module)."""
+    t, i, n = borders.frames, borders.markers, len(estimate)
+    entry_offset = np.nan_to_num(estimate[np.clip(borders.start, 0, n - 1), i] - borders.entry)
+    exit_offset = np.nan_to_num(estimate[np.clip(borders.stop - 1, 0, n - 1), i] - borders.exit)
+    from_entry = np.exp(-(t - borders.start) / tau_frames)[:, None]
+    from_exit = np.exp(-(borders.stop - 1 - t) / tau_frames)[:, None]
+    out = estimate.copy()
+    out[t, i] = estimate[t, i] - entry_offset * from_entry - exit_offset * from_exit
+    return out
