@@ -74,13 +74,13 @@ class PendingPass:
             estimate, member_guide = future.result()
             out.append(np.where(observed[..., None], np.nan, estimate))
             guide.append(member_guide)
+        estimates = np.stack(out)
         if self.offset_frames is not None:  # before the error model sees them, in both passes
-            borders = gap_borders(self.take.positions, observed)
-            out = [remove_border_offsets(estimate, borders, self.offset_frames) for estimate in out]
+            estimates = remove_border_offsets(estimates, gap_borders(self.take.positions, observed), self.offset_frames)
         if not guides:
-            return np.stack(out), np.full((len(out), *observed.shape), np.nan), self.std, self.model
+            return estimates, np.full((len(out), *observed.shape), np.nan), self.std, self.model
         guide = [np.full(observed.shape, np.nan) if g is None else g for g in guide]
-        return np.stack(out), np.stack(guide), self.std, self.model
+        return estimates, np.stack(guide), self.std, self.model
 
 
 def combine_split(

@@ -49,13 +49,14 @@ def gap_borders(positions: np.ndarray, observed: np.ndarray) -> Borders:
     return Borders(t, i, start, stop, extrapolated(start - 1, -1), extrapolated(stop, 1))
 
 
-def remove_border_offsets(estimate: np.ndarray, borders: Borders, tau_frames: float) -> np.ndarray:
-    """``estimate`` (frames, markers, 3) with each gap's border offsets taken off (see the module)."""
-    t, i, n = borders.frames, borders.markers, len(estimate)
-    entry_offset = np.nan_to_num(estimate[np.clip(borders.start, 0, n - 1), i] - borders.entry)
-    exit_offset = np.nan_to_num(estimate[np.clip(borders.stop - 1, 0, n - 1), i] - borders.exit)
+def remove_border_offsets(estimates: np.ndarray, borders: Borders, tau_frames: float) -> np.ndarray:
+    """``estimates`` (..., frames, markers, 3), every leading index one estimator's, with each gap's
+    border offsets taken off (see the module); a copy."""
+    t, i, n = borders.frames, borders.markers, estimates.shape[-3]
+    entry_offset = np.nan_to_num(estimates[..., np.clip(borders.start, 0, n - 1), i, :] - borders.entry)
+    exit_offset = np.nan_to_num(estimates[..., np.clip(borders.stop - 1, 0, n - 1), i, :] - borders.exit)
     from_entry = np.exp(-(t - borders.start) / tau_frames)[:, None]
     from_exit = np.exp(-(borders.stop - 1 - t) / tau_frames)[:, None]
-    out = estimate.copy()
-    out[t, i] = estimate[t, i] - entry_offset * from_entry - exit_offset * from_exit
+    out = estimates.copy()
+    out[..., t, i, :] -= entry_offset * from_entry + exit_offset * from_exit
     return out
