@@ -9,6 +9,12 @@ from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.kernels.border_offsets import gap_borders, remove_border_offsets
 
 
+def _corrected(estimate, gapped, tau_frames=30):
+    out = estimate.copy()
+    remove_border_offsets(out, gap_borders(gapped.positions, gapped.observed), tau_frames)
+    return out
+
+
 def _offset_estimate(take, mask, offset_mm):
     estimate = np.where(mask[..., None], take.positions + offset_mm, np.nan)
     return estimate, take.with_missing(mask)
@@ -21,7 +27,7 @@ def test_a_constant_offset_is_taken_off_near_both_borders_and_less_in_the_middle
     mask[start:stop, marker] = True
     assert take.observed[start - 2 : stop + 2, marker].all()
     estimate, gapped = _offset_estimate(take, mask, np.array([20.0, -10.0, 5.0]))
-    corrected = remove_border_offsets(estimate, gap_borders(gapped.positions, gapped.observed), tau_frames=30)
+    corrected = _corrected(estimate, gapped)
     error = np.linalg.norm(corrected[start:stop, marker] - take.positions[start:stop, marker], axis=1)
     before = np.linalg.norm([20.0, -10.0, 5.0])
     assert error[0] < 3.0 and error[-1] < 3.0  # what is left: one frame's constant-velocity extrapolation
@@ -35,12 +41,12 @@ def test_a_border_without_two_observed_frames_corrects_nothing(sample_takes):
     mask = np.zeros(take.observed.shape, dtype=bool)
     mask[1:, marker] = True  # seen in frame 0 only: no velocity there, no border at the end
     estimate, gapped = _offset_estimate(take, mask, 15.0)
-    corrected = remove_border_offsets(estimate, gap_borders(gapped.positions, gapped.observed), tau_frames=30)
+    corrected = _corrected(estimate, gapped)
     np.testing.assert_array_equal(corrected, estimate)
     mask[:] = False
     mask[:200, marker] = True  # a gap at the start: only its end corrects
     estimate, gapped = _offset_estimate(take, mask, 15.0)
-    corrected = remove_border_offsets(estimate, gap_borders(gapped.positions, gapped.observed), tau_frames=30)
+    corrected = _corrected(estimate, gapped)
     error = np.linalg.norm(corrected[:200, marker] - take.positions[:200, marker], axis=1)
     assert error[-1] < 3.0 and abs(error[0] - np.sqrt(3) * 15.0) < 0.1  # 199 frames from the end: e^-6.6 of it
 
@@ -56,3 +62,20 @@ def test_adaptive_with_border_offsets_beats_itself_without_on_a_held_out_subject
             filled = AdaptiveFiller(prior_model=liu_model, border_offset_s=border_offset_s).fill(gapped)
             sums[border_offset_s] += float(((filled.take.positions - held_out.positions) ** 2).sum(-1)[mask].sum())
     assert sums[0.25] < 0.98**2 * sums[0.0]
+
+
+def test_the_correction_in_chunks_equals_the_correction_at_once(sample_takes, monkeypatch):
+    """Samples are corrected in chunks; each gap's offsets are read before any is corrected, so a
+    chunk never sees a border an earlier chunk already moved."""
+    from mocap_core.kernels import border_offsets
+
+    take = sample_takes["85_02.c3d"]
+    mask = window_gaps(take.n_frames, take.n_markers, 10, 120, 0) & take.observed
+    rng = np.random.default_rng(0)
+    estimate = np.where(mask[..., None], take.positions + rng.normal(0, 5, take.positions.shape), np.nan)
+    estimates = np.stack([estimate, estimate + 3.0])  # two members, as the filler passes them
+    gapped = take.with_missing(mask)
+    whole = _corrected(estimates, gapped)
+    monkeypatch.setattr(border_offsets, "SAMPLES_AT_ONCE", 97)
+    np.testing.assert_array_equal(_corrected(estimates, gapped), whole)
+    assert np.abs(whole - estimates)[..., 0][np.isfinite(whole[..., 0])].max() > 1.0  # it did correct

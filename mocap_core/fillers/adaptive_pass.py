@@ -76,7 +76,7 @@ class PendingPass:
             guide.append(member_guide)
         estimates = np.stack(out)
         if self.offset_frames is not None:  # before the error model sees them, in both passes
-            estimates = remove_border_offsets(estimates, gap_borders(self.take.positions, observed), self.offset_frames)
+            remove_border_offsets(estimates, gap_borders(self.take.positions, observed), self.offset_frames)
         if not guides:
             return estimates, np.full((len(out), *observed.shape), np.nan), self.std, self.model
         guide = [np.full(observed.shape, np.nan) if g is None else g for g in guide]

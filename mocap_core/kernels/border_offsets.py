@@ -49,14 +49,21 @@ def gap_borders(positions: np.ndarray, observed: np.ndarray) -> Borders:
     return Borders(t, i, start, stop, extrapolated(start - 1, -1), extrapolated(stop, 1))
 
 
-def remove_border_offsets(estimates: np.ndarray, borders: Borders, tau_frames: float) -> np.ndarray:
-    """``estimates`` (..., frames, markers, 3), every leading index one estimator's, with each gap's
-    border offsets taken off (see the module); a copy."""
+SAMPLES_AT_ONCE = 65536  # bounds the work arrays: (estimators, samples, 3) per chunk
+
+
+def remove_border_offsets(estimates: np.ndarray, borders: Borders, tau_frames: float) -> None:
+    """Take each gap's border offsets (see the module) off ``estimates`` (..., frames, markers, 3),
+    every leading index one estimator's, in place. The offsets are read per gap first, so that
+    correcting one gap's samples never moves the border another chunk reads."""
     t, i, n = borders.frames, borders.markers, estimates.shape[-3]
-    entry_offset = np.nan_to_num(estimates[..., np.clip(borders.start, 0, n - 1), i, :] - borders.entry)
-    exit_offset = np.nan_to_num(estimates[..., np.clip(borders.stop - 1, 0, n - 1), i, :] - borders.exit)
-    from_entry = np.exp(-(t - borders.start) / tau_frames)[:, None]
-    from_exit = np.exp(-(borders.stop - 1 - t) / tau_frames)[:, None]
-    out = estimates.copy()
-    out[..., t, i, :] -= entry_offset * from_entry + exit_offset * from_exit
-    return out
+    first, last = np.clip(borders.start, 0, n - 1), np.clip(borders.stop - 1, 0, n - 1)
+    _, one, gap = np.unique(borders.start * estimates.shape[-2] + i, return_index=True, return_inverse=True)
+    entry_offset = np.nan_to_num(estimates[..., first[one], i[one], :] - borders.entry[one])  # (..., gaps, 3)
+    exit_offset = np.nan_to_num(estimates[..., last[one], i[one], :] - borders.exit[one])
+    for at in range(0, len(t), SAMPLES_AT_ONCE):
+        part = slice(at, at + SAMPLES_AT_ONCE)
+        from_entry = np.exp(-(t[part] - borders.start[part]) / tau_frames)[:, None]
+        from_exit = np.exp(-(borders.stop[part] - 1 - t[part]) / tau_frames)[:, None]
+        g = gap.ravel()[part]
+        estimates[..., t[part], i[part], :] -= entry_offset[..., g, :] * from_entry + exit_offset[..., g, :] * from_exit
