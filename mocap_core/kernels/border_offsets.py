@@ -14,17 +14,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.kernels.continuity import border_distances
+from mocap_core.kernels.ensemble import gap_ids
+
 
 @dataclass(frozen=True)
 class Borders:
-    """Every missing sample (``frames``, ``markers``), its gap's first frame ``start`` and stop
-    ``stop`` (exclusive), and the observed trajectory extrapolated into the gap's first and last
-    frames (``(s, 3)``, NaN where that border has no two observed frames)."""
+    """Every missing sample (``frames``, ``markers``), its gap (``gap``, an index into the per-gap
+    arrays) and its frames ``since_start`` and ``until_stop`` from the gap's first and last frame;
+    per gap, its ``marker``, ``first`` and ``last`` frame, and the observed trajectory extrapolated
+    into them (``entry``, ``exit`` (gaps, 3), NaN where that border has no two observed frames)."""
 
     frames: np.ndarray
     markers: np.ndarray
-    start: np.ndarray
-    stop: np.ndarray
+    gap: np.ndarray
+    since_start: np.ndarray
+    until_stop: np.ndarray
+    marker: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
     entry: np.ndarray
     exit: np.ndarray
 
@@ -32,21 +40,25 @@ class Borders:
 def gap_borders(positions: np.ndarray, observed: np.ndarray) -> Borders:
     """The borders of every gap of ``positions`` (frames, markers, 3), ``observed`` (frames, markers)."""
     n = len(observed)
-    index = np.arange(n)[:, None]
-    last_seen = np.maximum.accumulate(np.where(observed, index, -1), axis=0)
-    next_seen = np.minimum.accumulate(np.where(observed, index, n)[::-1], axis=0)[::-1]
+    since, until = border_distances(observed)  # inf where the take's end comes first
     t, i = np.nonzero(~observed)
-    start, stop = last_seen[t, i] + 1, next_seen[t, i]
+    since_start = np.minimum(since[t, i], t + 1).astype(np.int64) - 1
+    until_stop = np.minimum(until[t, i], n - t).astype(np.int64) - 1
+    gap = gap_ids(~observed)[t, i]
+    one = np.empty(int(gap.max()) + 1 if len(gap) else 0, dtype=np.int64)
+    one[gap] = np.arange(len(gap))  # any sample of each gap
+    marker, first, last = i[one], (t - since_start)[one], (t + until_stop)[one]
 
     def extrapolated(edge: np.ndarray, away: int) -> np.ndarray:
         """From the observed frame ``edge`` and the one beyond it (``edge + away``)."""
         beyond = edge + away
         usable = (edge >= 0) & (edge < n) & (beyond >= 0) & (beyond < n)
         edge, beyond = np.clip(edge, 0, n - 1), np.clip(beyond, 0, n - 1)
-        usable &= observed[beyond, i]
-        return np.where(usable[:, None], 2 * positions[edge, i] - positions[beyond, i], np.nan)
+        usable &= observed[beyond, marker]
+        return np.where(usable[:, None], 2 * positions[edge, marker] - positions[beyond, marker], np.nan)
 
-    return Borders(t, i, start, stop, extrapolated(start - 1, -1), extrapolated(stop, 1))
+    entry, exit_ = extrapolated(first - 1, -1), extrapolated(last + 1, 1)
+    return Borders(t, i, gap, since_start, until_stop, marker, first, last, entry, exit_)
 
 
 SAMPLES_AT_ONCE = 65536  # bounds the work arrays: (estimators, samples, 3) per chunk
@@ -56,14 +68,13 @@ def remove_border_offsets(estimates: np.ndarray, borders: Borders, tau_frames: f
     """Take each gap's border offsets (see the module) off ``estimates`` (..., frames, markers, 3),
     every leading index one estimator's, in place. The offsets are read per gap first, so that
     correcting one gap's samples never moves the border another chunk reads."""
-    t, i, n = borders.frames, borders.markers, estimates.shape[-3]
-    first, last = np.clip(borders.start, 0, n - 1), np.clip(borders.stop - 1, 0, n - 1)
-    _, one, gap = np.unique(borders.start * estimates.shape[-2] + i, return_index=True, return_inverse=True)
-    entry_offset = np.nan_to_num(estimates[..., first[one], i[one], :] - borders.entry[one])  # (..., gaps, 3)
-    exit_offset = np.nan_to_num(estimates[..., last[one], i[one], :] - borders.exit[one])
-    for at in range(0, len(t), SAMPLES_AT_ONCE):
+    b = borders
+    entry_offset = np.nan_to_num(estimates[..., b.first, b.marker, :] - b.entry)  # (..., gaps, 3)
+    exit_offset = np.nan_to_num(estimates[..., b.last, b.marker, :] - b.exit)
+    for at in range(0, len(b.frames), SAMPLES_AT_ONCE):
         part = slice(at, at + SAMPLES_AT_ONCE)
-        from_entry = np.exp(-(t[part] - borders.start[part]) / tau_frames)[:, None]
-        from_exit = np.exp(-(borders.stop[part] - 1 - t[part]) / tau_frames)[:, None]
-        g = gap.ravel()[part]
-        estimates[..., t[part], i[part], :] -= entry_offset[..., g, :] * from_entry + exit_offset[..., g, :] * from_exit
+        from_entry = np.exp(-b.since_start[part] / tau_frames)[:, None]
+        from_exit = np.exp(-b.until_stop[part] / tau_frames)[:, None]
+        g = b.gap[part]
+        change = entry_offset[..., g, :] * from_entry + exit_offset[..., g, :] * from_exit
+        estimates[..., b.frames[part], b.markers[part], :] -= change
