@@ -1,6 +1,7 @@
 """Fill throughput (frames/s) and peak memory against take length and missing markers.
 
     python benchmarks/fill_speed.py [--frames 1000,5000,20000,100000] [--missing 5,10,20] [--json out.json]
+                                    [--set key=value ...]  (adaptive's parameters, as in `mocap-fill --set`)
 
 Long takes are made by repeating the real take 85_12 (subject 85 is held out of training);
 gaps follow the paper's protocol. Timings are in-process after loading, best of 3 runs.
@@ -22,6 +23,8 @@ from common import DATA, best_seconds, machine, timed_peak
 from mocap_core import CMU41, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller, Take
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.parameters import parse_assignments
+from mocap_core.fillers.registry import check_settings
 from mocap_core.io.c3d import read_take
 
 
@@ -36,14 +39,16 @@ def main() -> int:
     parser.add_argument("--missing", default="5,10,20")
     parser.add_argument("--methods", default="adaptive,liu2006,global-pca,spline,linear")
     parser.add_argument("--json", default="")
+    parser.add_argument("--set", action="append", default=[], help="adaptive parameter key=value")
     args = parser.parse_args()
+    settings = check_settings("adaptive", parse_assignments(args.set, "--set"))
     takes = {p.name: read_take(p, CMU41) for p in sorted((DATA / "cmu41").glob("*.c3d"))}
     train = [t for n, t in takes.items() if not n.startswith("85_")]
     t0 = time.perf_counter()
     model = LiuMcMillanFiller().fit(train)
     print(f"trained on {sum(t.n_frames for t in train)} frames in {time.perf_counter() - t0:.2f} s ({machine()})")
     available = {
-        "adaptive": AdaptiveFiller(prior_model=model),
+        "adaptive": AdaptiveFiller(prior_model=model, **settings),
         "liu2006": model,
         "global-pca": model.as_global_pca(),
         "spline": SplineInterpolationFiller(),
@@ -70,7 +75,8 @@ def main() -> int:
                 rows.append(row)
                 print(f"| {n_frames} | {n_missing} | {name} | {row['frames_per_s']:,.0f} | {peak:.0f} |", flush=True)
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": machine(), "rows": rows}, indent=1))
+        out = {"machine": machine(), "adaptive_settings": settings, "rows": rows}
+        Path(args.json).write_text(json.dumps(out, indent=1))
     return 0
 
 
