@@ -70,6 +70,10 @@ def cmd_fill(args: argparse.Namespace) -> int:
     methods, marker_set = build_methods([args.method], args.model, {args.method: settings})
     filler = methods[args.method]
     run_record = {"method": filler.method, "settings": filler_settings(filler)}
+    if args.subject_take:
+        subject_takes = _subject_takes(args.subject_take, marker_set, args.method)  # checked before the lookup
+        filler = filler.for_subject(subject_takes)
+        run_record["subject_takes"] = [str(Path(p)) for p in args.subject_take]
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     failures = 0
@@ -109,6 +113,20 @@ def cmd_fill(args: argparse.Namespace) -> int:
         print(f"mocap-fill: {failures} of {len(pairs)} inputs failed", file=sys.stderr)
         return 1
     return 0
+
+
+def _subject_takes(paths: list[str], marker_set: MarkerSet | None, method: str) -> list:
+    """The ``--subject-take`` files, read as the model's marker set; a bad one stops the fill
+    before anything is written."""
+    if method != "adaptive" or marker_set is None:
+        raise ValueError("--subject-take needs --method adaptive and its --model: only adaptive places unseen markers")
+    takes = []
+    for path in map(Path, paths):
+        take = read_take_isolated(path, marker_set)
+        if reason := model_mismatch(take, marker_labels_isolated(path)):
+            raise C3DError(f"{path}: {reason}")
+        takes.append(take)
+    return takes
 
 
 def _marker_set_option(spec: str, path: Path) -> MarkerSet | None:
@@ -215,6 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fill.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="a fill-time setting of the method"
+    )
+    fill.add_argument(
+        "--subject-take",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="another take of the same subject (its static trial, say): markers a take never shows are "
+        "placed where this subject wears them (repeatable)",
     )
     fill.add_argument("--format", choices=("c3d", "trc", "parquet"), default="c3d")
     fill.add_argument(

@@ -9,6 +9,8 @@ hold one in ``body_space_``; a filler built on another's training shares the sam
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -17,7 +19,7 @@ from sklearn.base import BaseEstimator
 
 from mocap_core.kernels.body_frame import BodyFrames, direct_frames, estimate_frames, to_body, to_world
 from mocap_core.kernels.gaussian import GaussianModel
-from mocap_core.kernels.placement import Placements, fit_placements
+from mocap_core.kernels.placement import Placements, fit_placements, with_subject
 from mocap_core.markerset import LEFT_SHOULDER, ORIGIN_MARKER, RIGHT_SHOULDER, MarkerSet
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
@@ -182,6 +184,27 @@ class BodyPoseFiller(BaseEstimator):
     @property
     def training_files_(self) -> list[dict]:
         return list(self.body_space_.training_files)
+
+    def for_subject(self, takes: Sequence[Take]) -> BodyPoseFiller:
+        """A copy of this fitted filler that places a marker a take never shows where ``takes``
+        (other takes of the same subject, such as the session's static trial) wear it, instead of
+        where the training subjects do; markers ``takes`` never show keep the training's placement."""
+        filler = copy.copy(self)
+        if not hasattr(filler, "body_space_"):
+            if getattr(filler, "prior_model", None) is None:
+                raise ValueError(f"{type(self).__name__} is not fitted: fit it before for_subject")
+            filler.fit()  # shares the prior model's body space
+        if not takes:
+            raise ValueError("for_subject needs at least one take of the subject")
+        for take in takes:
+            filler.body_space_.check_take(take)
+            if not take.observed.any():
+                raise ValueError(f"{take.name}: no marker is observed in any frame")
+        own = fit_placements(takes)
+        base = filler.body_space_.placements
+        placements = own if base is None else with_subject(base, own)
+        filler.body_space_ = dataclasses.replace(filler.body_space_, placements=placements)
+        return filler
 
     def _fit_body_space(self, takes: Sequence[Take]) -> list[tuple[np.ndarray, np.ndarray]]:
         self.body_space_, per_take = BodySpace.fit(takes)
