@@ -11,8 +11,10 @@ benchmarks/ablation.py). For every marker the scenario hides for a whole take, t
 error (mm) over the samples every column estimates. Columns: the learnt placement, the same
 without its similarity weights (every training take alike), adaptive without and with it,
 and an oracle, "own placement": the placement learnt from the held-out take itself, truth
-included, which is how far knowing where this subject wears the marker would go. The
-scenario's best peer is the trained global PCA.
+included, which is how far knowing where this subject wears the marker would go; and, where
+every subject has more than one take (gait_pig), adaptive given the subject's other takes
+(``for_subject``, ``mocap-fill fill --subject-take``), which a lab has in its static trial and
+the session's other trials. The scenario's best peer is the trained global PCA.
 """
 
 from __future__ import annotations
@@ -51,6 +53,10 @@ def main(argv=None) -> int:
     marker_set, subject_key = (PIG59, lambda n: n[:5]) if args.data == "gait_pig" else (CMU41, subject_of)
     takes = {p.name: read_take(p, marker_set) for p in sorted((DATA / args.data).glob("*.c3d"))}
     sums: dict = defaultdict(lambda: np.zeros(2))
+    by_subject = defaultdict(list)
+    for name in takes:
+        by_subject[subject_key(name)].append(name)
+    with_others = all(len(names) > 1 for names in by_subject.values())
     for subject in sorted({subject_key(name) for name in takes}):
         own = [(n, t) for n, t in takes.items() if subject_key(n) == subject]
         train = [t for n, t in takes.items() if subject_key(n) != subject]
@@ -60,7 +66,7 @@ def main(argv=None) -> int:
             "adaptive without it": AdaptiveFiller(prior_model=prior, placement_estimator=False),
             "adaptive": AdaptiveFiller(prior_model=prior),
         }
-        for (_, take), seed in itertools.product(own, [int(s) for s in args.seeds.split(",")]):
+        for (name, take), seed in itertools.product(own, [int(s) for s in args.seeds.split(",")]):
             mask = scenario.mask(take, seed)
             gapped = take.with_missing(mask)
             if (gapped.observed.any(axis=0) | ~take.observed.any(axis=0)).all():
@@ -70,7 +76,10 @@ def main(argv=None) -> int:
                 "unweighted": place_unseen(gapped.positions, dataclasses.replace(placements, take_local=None))[0],
                 "own placement (oracle)": place_unseen(gapped.positions, fit_placements([take]))[0],
             }
-            estimates |= {name: f.fill(gapped).take.positions for name, f in fillers.items()}
+            estimates |= {method: f.fill(gapped).take.positions for method, f in fillers.items()}
+            if with_others:
+                subject_filler = fillers["adaptive"].for_subject([t for n, t in own if n != name])
+                estimates["adaptive with the subject's other takes"] = subject_filler.fill(gapped).take.positions
             for marker in np.flatnonzero(~gapped.observed.any(axis=0) & take.observed.any(axis=0)):
                 scored = mask[:, marker].copy()
                 for estimate in estimates.values():
@@ -84,6 +93,7 @@ def main(argv=None) -> int:
     for (method, marker), (sum_sq, count) in sums.items():
         rows[marker][method] = round(float(np.sqrt(sum_sq / count)), 1) if count else None
     columns = ["learnt placement", "unweighted", "own placement (oracle)", *fillers]
+    columns += ["adaptive with the subject's other takes"] if with_others else []
     print(f"{args.data}, {args.scenario}, seeds {args.seeds}, never-seen markers: LOSO RMS 3-D error, mm")
     print("| marker | " + " | ".join(columns) + " |\n" + "|---" * (len(columns) + 1) + "|")
     for marker, row in sorted(rows.items(), key=lambda kv: (kv[0] == "all", kv[0])):
