@@ -19,6 +19,17 @@ def _hidden(take, labels):
     return removed & take.observed
 
 
+def _squared_errors(take, fillers: dict, labels) -> dict:
+    """Per filler, the sum over ``labels`` (each hidden in turn for the whole take) of its squared RMSE."""
+    squared = dict.fromkeys(fillers, 0.0)
+    for label in labels:
+        removed = _hidden(take, [label])
+        gapped = take.with_missing(removed)
+        for name, filler in fillers.items():
+            squared[name] += rmse_per_marker(take.positions, filler.fill(gapped).take.positions, removed) ** 2
+    return squared
+
+
 @pytest.fixture(scope="module")
 def halves(sample_takes):
     """85_02 (subject 85, in no training take of ``liu_model_small``) cut in two: the first 400
@@ -32,12 +43,7 @@ def test_the_subjects_own_takes_place_a_never_seen_marker_better(liu_model_small
     other, filled = halves
     trained = AdaptiveFiller(prior_model=liu_model_small)
     subject = trained.for_subject([other])
-    squared = {"trained": 0.0, "subject": 0.0}
-    for label in ("RFHD", "LKNE", "RHEE"):
-        removed = _hidden(filled, [label])
-        gapped = filled.with_missing(removed)
-        for name, filler in (("trained", trained), ("subject", subject)):
-            squared[name] += rmse_per_marker(filled.positions, filler.fill(gapped).take.positions, removed) ** 2
+    squared = _squared_errors(filled, {"trained": trained, "subject": subject}, ("RFHD", "LKNE", "RHEE"))
     assert squared["subject"] < 0.7**2 * squared["trained"], squared
     assert trained.body_space_.placements is liu_model_small.body_space_.placements  # the original is untouched
 
@@ -76,12 +82,7 @@ def test_another_real_take_of_the_subject_places_markers_better(liu_model, held_
     other = read_take(SHARED / "cmu41" / "85_02.c3d", CMU41)
     trained = AdaptiveFiller(prior_model=liu_model)
     subject = trained.for_subject([other])
-    errors = {"trained": 0.0, "subject": 0.0}
-    for label in ("LWRB", "LTHI", "RFHD"):
-        removed = _hidden(held_out, [label])
-        gapped = held_out.with_missing(removed)
-        for name, filler in (("trained", trained), ("subject", subject)):
-            errors[name] += rmse_per_marker(held_out.positions, filler.fill(gapped).take.positions, removed) ** 2
+    errors = _squared_errors(held_out, {"trained": trained, "subject": subject}, ("LWRB", "LTHI", "RFHD"))
     assert errors["subject"] < 0.7**2 * errors["trained"], errors
 
 
