@@ -73,7 +73,7 @@ def cmd_fill(args: argparse.Namespace) -> int:
     if args.subject_take:
         subject_takes = _subject_takes(args.subject_take, marker_set, args.method)  # checked before the lookup
         filler = filler.for_subject(subject_takes)
-        run_record["subject_takes"] = [str(Path(p)) for p in args.subject_take]
+        run_record["subject_takes"] = [{"path": str(Path(t.source_path)), "sha256": t.sha256} for t in subject_takes]
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     failures = 0

@@ -1,6 +1,9 @@
 """Markers a take never shows, placed from other takes of the same subject (``for_subject``,
 ``kernels.placement.with_subject``, ``mocap-fill fill --subject-take``)."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -114,7 +117,8 @@ def test_cli_fills_with_a_subject_take(model_dir, tmp_path):
         errors[name] = np.sqrt(np.mean(((filled - full.positions[:, head]) ** 2).sum(axis=1)))
     assert other_path.read_bytes() == before
     assert errors["subject"] < 0.5 * errors["trained"], errors
-    assert str(other_path) in (tmp_path / "subject" / "85_02.fill.json").read_text()
+    recorded = json.loads((tmp_path / "subject" / "85_02.fill.json").read_text())["subject_takes"]
+    assert [Path(r["path"]).name for r in recorded] == [other_path.name] and len(recorded[0]["sha256"]) == 64
 
 
 def test_cli_stops_on_a_bad_subject_take_before_writing(model_dir, tmp_path, capsys):
