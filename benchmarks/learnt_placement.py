@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import json
 import sys
 from collections import defaultdict
@@ -35,6 +34,7 @@ from common import DATA, subject_of
 
 from mocap_core.evaluation.scoring import scenarios
 from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.fillers.parameters import parse_int_list
 from mocap_core.io.c3d import read_take
 from mocap_core.kernels.placement import fit_placements, place_unseen
 from mocap_core.markerset import CMU41, PIG59
@@ -52,43 +52,39 @@ def main(argv=None) -> int:
     scenario = next(s for s in scenarios() if s.label == args.scenario)
     marker_set, subject_key = (PIG59, lambda n: n[:5]) if args.data == "gait_pig" else (CMU41, subject_of)
     takes = {p.name: read_take(p, marker_set) for p in sorted((DATA / args.data).glob("*.c3d"))}
+    seeds = parse_int_list(args.seeds)
     sums: dict = defaultdict(lambda: np.zeros(2))
     by_subject = defaultdict(list)
-    for name in takes:
-        by_subject[subject_key(name)].append(name)
-    with_others = all(len(names) > 1 for names in by_subject.values())
-    for subject in sorted({subject_key(name) for name in takes}):
-        own = [(n, t) for n, t in takes.items() if subject_key(n) == subject]
+    for name, take in takes.items():
+        by_subject[subject_key(name)].append((name, take))
+    with_others = all(len(own) > 1 for own in by_subject.values())
+    for subject, own in sorted(by_subject.items()):
         train = [t for n, t in takes.items() if subject_key(n) != subject]
         prior = trained_prior(args.data, subject, train, CACHE)
         placements = prior.body_space_.placements
+        unweighted = dataclasses.replace(placements, take_local=None)
         fillers = {
             "adaptive without it": AdaptiveFiller(prior_model=prior, placement_estimator=False),
             "adaptive": AdaptiveFiller(prior_model=prior),
         }
-        for (name, take), seed in itertools.product(own, [int(s) for s in args.seeds.split(",")]):
-            mask = scenario.mask(take, seed)
-            gapped = take.with_missing(mask)
-            if (gapped.observed.any(axis=0) | ~take.observed.any(axis=0)).all():
-                continue  # no marker hidden for the whole take
-            estimates = {
-                "learnt placement": place_unseen(gapped.positions, placements)[0],
-                "unweighted": place_unseen(gapped.positions, dataclasses.replace(placements, take_local=None))[0],
-                "own placement (oracle)": place_unseen(gapped.positions, fit_placements([take]))[0],
-            }
-            estimates |= {method: f.fill(gapped).take.positions for method, f in fillers.items()}
-            if with_others:
-                subject_filler = fillers["adaptive"].for_subject([t for n, t in own if n != name])
-                estimates["adaptive with the subject's other takes"] = subject_filler.fill(gapped).take.positions
-            for marker in np.flatnonzero(~gapped.observed.any(axis=0) & take.observed.any(axis=0)):
-                scored = mask[:, marker].copy()
-                for estimate in estimates.values():
-                    scored &= np.isfinite(estimate[:, marker]).all(axis=1)
-                truth = take.positions[scored, marker]
-                for method, estimate in estimates.items():
-                    squared = ((estimate[scored, marker] - truth) ** 2).sum()
-                    for key in ((method, "all"), (method, marker_set.labels[marker])):
-                        sums[key] += [squared, len(truth)]
+        for name, take in own:
+            oracle = fit_placements([take])  # the held-out take's own placement, truth included
+            others = [t for n, t in own if n != name]
+            subject_filler = fillers["adaptive"].for_subject(others) if with_others else None
+            for seed in seeds:
+                mask = scenario.mask(take, seed)
+                gapped = take.with_missing(mask)
+                if (gapped.observed.any(axis=0) | ~take.observed.any(axis=0)).all():
+                    continue  # no marker hidden for the whole take
+                estimates = {
+                    "learnt placement": place_unseen(gapped.positions, placements)[0],
+                    "unweighted": place_unseen(gapped.positions, unweighted)[0],
+                    "own placement (oracle)": place_unseen(gapped.positions, oracle)[0],
+                }
+                estimates |= {method: f.fill(gapped).take.positions for method, f in fillers.items()}
+                if subject_filler is not None:
+                    estimates["adaptive with the subject's other takes"] = subject_filler.fill(gapped).take.positions
+                _add_errors(sums, take, gapped, mask, estimates, marker_set)
     rows: dict = defaultdict(dict)
     for (method, marker), (sum_sq, count) in sums.items():
         rows[marker][method] = round(float(np.sqrt(sum_sq / count)), 1) if count else None
@@ -102,6 +98,20 @@ def main(argv=None) -> int:
         out = {"data": args.data, "scenario": args.scenario, "seeds": args.seeds, "rmse_mm": rows}
         args.json.write_text(json.dumps(out, indent=1))
     return 0
+
+
+def _add_errors(sums: dict, take, gapped, mask, estimates: dict, marker_set) -> None:
+    """Add each estimate's squared 3-D errors and counts, per marker hidden for the whole take
+    and over all of them, on the samples every estimate fills."""
+    for marker in np.flatnonzero(~gapped.observed.any(axis=0) & take.observed.any(axis=0)):
+        scored = mask[:, marker].copy()
+        for estimate in estimates.values():
+            scored &= np.isfinite(estimate[:, marker]).all(axis=1)
+        truth = take.positions[scored, marker]
+        for method, estimate in estimates.items():
+            squared = ((estimate[scored, marker] - truth) ** 2).sum()
+            for key in ((method, "all"), (method, marker_set.labels[marker])):
+                sums[key] += [squared, len(truth)]
 
 
 if __name__ == "__main__":

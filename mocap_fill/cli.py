@@ -21,7 +21,7 @@ from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
-from mocap_core.take import gap_runs, model_mismatch
+from mocap_core.take import Take, gap_runs, model_mismatch
 from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
 
 
@@ -115,7 +115,7 @@ def cmd_fill(args: argparse.Namespace) -> int:
     return 0
 
 
-def _subject_takes(paths: list[str], marker_set: MarkerSet | None, method: str) -> list:
+def _subject_takes(paths: list[str], marker_set: MarkerSet | None, method: str) -> list[Take]:
     """The ``--subject-take`` files, read as the model's marker set; a bad one stops the fill
     before anything is written."""
     if method != "adaptive" or marker_set is None:

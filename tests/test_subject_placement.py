@@ -80,8 +80,8 @@ def test_for_subject_refuses_takes_it_cannot_use(liu_model_small, sample_takes):
 
 @pytest.mark.skipif(not (SHARED / "cmu41").is_dir(), reason="needs ../shared/data")
 def test_another_real_take_of_the_subject_places_markers_better(liu_model, held_out):
-    """85_12 filled with subject 85's other take, 85_02, as its reference (measured: 0.68x over
-    five markers, 0.65x over eight)."""
+    """85_12 filled with subject 85's other take, 85_02, as its subject take (measured: LWRB
+    39.0 -> 21.7 mm, LTHI 41.0 -> 23.0, RFHD 28.9 -> 6.8; 0.51x pooled)."""
     other = read_take(SHARED / "cmu41" / "85_02.c3d", CMU41)
     trained = AdaptiveFiller(prior_model=liu_model)
     subject = trained.for_subject([other])

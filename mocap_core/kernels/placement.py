@@ -179,24 +179,20 @@ def with_subject(placements: Placements, subject: Placements) -> Placements:
     """``placements`` with every marker that ``subject`` (fitted on takes of one subject) places
     taken from there instead: that subject's own mean position, no longer weighted by the
     training takes'; markers it never shows keep the training takes' placement."""
+    if subject.refs.shape != placements.refs.shape:
+        shapes = f"{subject.refs.shape[:2]} against the model's {placements.refs.shape[:2]}"
+        raise ValueError(f"subject placements of another shape (markers, triples): {shapes}")
     placed = (subject.refs >= 0).all(axis=2).any(axis=1)  # (markers,)
-    width = max(placements.refs.shape[1], subject.refs.shape[1])
 
-    def widened(a: np.ndarray, fill) -> np.ndarray:
-        out = np.full((a.shape[0], width, *a.shape[2:]), fill, dtype=a.dtype)
-        out[:, : a.shape[1]] = a
-        return out
-
-    def merged(a: np.ndarray, b: np.ndarray, fill) -> np.ndarray:
-        mask = placed.reshape(-1, *[1] * (a.ndim - 1))
-        return np.where(mask, widened(b, fill), widened(a, fill))
+    def merged(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.where(placed.reshape(-1, *[1] * (a.ndim - 1)), b, a)
 
     take_local = placements.take_local
     if take_local is not None:  # no per-take positions for the subject's markers: their own mean is used
         take_local = np.where(placed[None, :, None, None], np.nan, take_local)
     return Placements(
-        refs=merged(placements.refs, subject.refs, -1),
-        local=merged(placements.local, subject.local, 0.0),
-        spread=merged(placements.spread, subject.spread, np.inf),
+        refs=merged(placements.refs, subject.refs),
+        local=merged(placements.local, subject.local),
+        spread=merged(placements.spread, subject.spread),
         take_local=take_local,
     )
