@@ -182,6 +182,7 @@ def loso_section(dataset: str) -> list[str]:
         "The last row is the largest, over the peers, of adaptive's RMSE over the peer's, both on the "
         "samples that peer filled: a peer that leaves the hardest samples unfilled gets no credit for it.",
         "",
+        *adaptive_alone(dataset, a),
         "### Every method, seeds 0-2",
         "",
         *table(header, accuracy_rows(s, COLUMNS, matched=False)),
@@ -211,6 +212,29 @@ def loso_section(dataset: str) -> list[str]:
         *placement_sections(dataset),
     ]
     return out
+
+
+def adaptive_alone(dataset: str, seed0: dict) -> list[str]:
+    """The run of adaptive alone (beside trial-pca on cmu41): one sentence where it agrees with the
+    table above, else its own table."""
+    name = f"loso_adaptive_{dataset}.json"
+    if not (RESULTS / name).is_file():
+        return []
+    data = load(name)
+    methods = list(data["table"]["protocol/N=5"])
+    same = all(
+        math.isclose(rmse(data["table"][c], m), rmse(seed0["table"][c], m), rel_tol=1e-9)
+        for c in COLUMNS
+        for m in methods
+    )
+    if same:
+        return [
+            f"`benchmarks/results/{name}` holds a run of {' and '.join(methods)} alone, measured at "
+            f"{commit_of(name, data)}: the same RMSE in every scenario.",
+            "",
+        ]
+    rows = [[m] + [cell_text(data["table"][c][m]) for c in COLUMNS] for m in methods]
+    return [*table(["method", *COLUMNS.values()], rows), "", stamp_line(name, data, methods), ""]
 
 
 def calibration_text(cell: dict | None) -> str:
