@@ -4,7 +4,6 @@ import pytest
 from mocap_core import CMU41, GlobalPCAFiller, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.liu2006 import mixture_weights
-from mocap_core.io.model_store import _state_arrays
 
 
 def _gapped(take, n_missing, seed=0):
@@ -51,7 +50,7 @@ def test_global_pca_beats_interpolation_on_a_held_out_subject(training_takes, he
 
 def test_same_seed_gives_same_model_and_fill(sample_takes, liu_model_small):
     again = LiuMcMillanFiller(seed=0).fit([sample_takes["02_05.c3d"]])
-    a, b = _state_arrays(liu_model_small), _state_arrays(again)
+    a, b = liu_model_small.to_arrays(), again.to_arrays()
     assert a.keys() == b.keys()
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
@@ -99,6 +98,6 @@ def test_staged_training_equals_one_call(sample_takes, liu_model_small):
     poses, labels = staged.training_labels(takes, segments)
     forest = staged.fit_forest(poses, labels)
     staged.fit(takes, segments=segments, forest=forest)
-    a, b = _state_arrays(staged), _state_arrays(liu_model_small)
+    a, b = staged.to_arrays(), liu_model_small.to_arrays()
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)

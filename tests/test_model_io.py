@@ -72,7 +72,7 @@ def test_pickled_arrays_are_never_loaded(tmp_path, liu_model_small):
     with open(arrays, "wb") as handle:
         np.savez(handle, **content)
     _rewrite_meta(tmp_path / "m", lambda meta: meta["files"].update({"arrays.npz": _sha(arrays)}))
-    with pytest.raises(ModelFileError, match="inconsistent"):
+    with pytest.raises(ModelFileError, match="member .template. cannot be read without pickle"):
         load_model(tmp_path / "m")
 
 

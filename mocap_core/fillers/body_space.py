@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.base import BaseEstimator
 
+from mocap_core.io import model_checks as checks
 from mocap_core.kernels.body_frame import BodyFrames, direct_frames, estimate_frames, to_body, to_world
 from mocap_core.kernels.gaussian import GaussianModel
 from mocap_core.kernels.placement import Placements, fit_placements, with_subject
@@ -113,21 +114,25 @@ class BodySpace:
 
     @classmethod
     def from_arrays(cls, arrays, marker_set: MarkerSet, training_files: Sequence[dict], n_frames: int) -> BodySpace:
-        """Rebuild from saved arrays, checking every shape against the marker set."""
-        dim = 3 * len(marker_set)
-        template_index = np.asarray(arrays["template_index"], dtype=np.int64)
-        template = np.asarray(arrays["template"], dtype=np.float64)
-        mean = np.asarray(arrays["pose_mean"], dtype=np.float64)
-        covariance = np.asarray(arrays["pose_covariance"], dtype=np.float64)
-        if mean.shape != (dim,) or covariance.shape != (dim, dim):
-            raise ValueError(f"pose prior shaped {mean.shape}/{covariance.shape}, marker set needs ({dim},)")
-        in_range = np.all((template_index >= 0) & (template_index < len(marker_set)))
-        if template.shape != (len(template_index), 3) or not in_range:
-            raise ValueError("torso template does not match the marker set")
-        if not (np.isfinite(mean).all() and np.isfinite(covariance).all() and np.isfinite(template).all()):
-            raise ValueError("pose prior or template holds non-finite values")
+        """Rebuild from saved arrays, checking every one (``ValueError`` naming the first that
+        fails): shapes against the marker set, positions finite and within 10 m, the covariance
+        symmetric with the 1 mm^2 floor training gives it."""
+        n_markers, dim = len(marker_set), 3 * len(marker_set)
+        template_index = checks.indices("template_index", arrays["template_index"], 0, n_markers)
+        checks.shaped("template_index", template_index, (None,))
+        frame_markers = [marker_set.index(m) for m in (ORIGIN_MARKER, LEFT_SHOULDER, RIGHT_SHOULDER)]
+        if len(set(template_index.tolist())) != len(template_index) or not set(frame_markers) <= set(template_index):
+            raise ValueError("template_index repeats a marker or lacks a body-frame marker")
+        template = checks.numeric("template", arrays["template"], "f").astype(np.float64)
+        checks.positions("template", checks.shaped("template", template, (len(template_index), 3)))
+        mean = checks.numeric("pose_mean", arrays["pose_mean"], "f").astype(np.float64)
+        checks.positions("pose_mean", checks.shaped("pose_mean", mean, (dim,)))
+        covariance = checks.numeric("pose_covariance", arrays["pose_covariance"], "f").astype(np.float64)
+        checks.shaped("pose_covariance", covariance, (dim, dim))
+        checks.finite("pose_covariance", covariance, checks.MAX_POSITION_MM**2)
+        checks.covariance("pose_covariance", covariance, floor=0.5)  # training adds 1 mm^2
         prior = GaussianModel(mean, covariance)
-        placements = _placements_from_arrays(arrays, len(marker_set))
+        placements = _placements_from_arrays(arrays, n_markers, len(training_files))
         return cls(marker_set, template_index, template, prior, tuple(training_files), n_frames, placements)
 
     def check_take(self, take: Take) -> None:
@@ -144,27 +149,38 @@ class BodySpace:
         return body, frames, enough
 
 
-def _placements_from_arrays(arrays, n_markers: int) -> Placements | None:
+def _placements_from_arrays(arrays, n_markers: int, n_takes: int) -> Placements | None:
     """The saved placements, checked against the marker set; None in models saved without them."""
     if "placement_refs" not in arrays:
         return None
-    refs = np.asarray(arrays["placement_refs"])
-    local = np.asarray(arrays["placement_local"], dtype=np.float64)
-    spread = np.asarray(arrays["placement_spread"], dtype=np.float64)
-    shapes_match = local.shape == refs.shape and spread.shape == refs.shape[:2]
-    if refs.dtype.kind not in "iu" or refs.ndim != 3 or refs.shape[::2] != (n_markers, 3) or not shapes_match:
-        raise ValueError("marker placements do not match the marker set")
-    if not (((refs >= -1) & (refs < n_markers)).all() and np.isfinite(local).all() and not np.isnan(spread).any()):
-        raise ValueError("marker placements hold markers out of range or non-finite positions")
+    refs = checks.indices("marker placements (placement_refs)", arrays["placement_refs"], -1, n_markers)
+    checks.shaped("marker placements (placement_refs)", refs, (n_markers, None, 3))
+    n_triples = refs.shape[1]
+    local = checks.numeric("placement_local", arrays["placement_local"], "f").astype(np.float64)
+    checks.positions("placement_local", checks.shaped("placement_local", local, (n_markers, n_triples, 3)))
+    spread = checks.numeric("placement_spread", arrays["placement_spread"], "f").astype(np.float64)
+    checks.shaped("placement_spread", spread, (n_markers, n_triples))
+    valid = (refs >= 0).all(axis=2)
+    if n_triples == 0 or ((refs >= 0).any(axis=2) & ~valid).any() or (np.diff(valid.astype(np.int8), axis=1) > 0).any():
+        raise ValueError("placement_refs mix missing and present partners, or list a triple after a missing one")
+    own = np.arange(n_markers)[:, None, None]
+    ordered = np.sort(refs, axis=2)
+    if (valid[..., None] & (refs == own)).any() or (valid & (np.diff(ordered, axis=2) == 0).any(axis=2)).any():
+        raise ValueError("placement_refs place a marker by itself or by a repeated partner")
+    checks.finite("placement_spread of the listed triples", spread[valid], checks.MAX_POSITION_MM**2)
+    listed = np.where(valid, spread, np.inf)
+    if (spread[valid] < -1e-6).any() or (np.diff(listed, axis=1)[valid[:, 1:]] < 0).any():
+        raise ValueError("placement_spread is negative or not most consistent first")
     take_local = None
     if "placement_take_local" in arrays:  # older models: the plain mean placement
-        take_local = np.asarray(arrays["placement_take_local"], dtype=np.float64)
-        shape = take_local.shape
-        if len(shape) != 4 or shape[1] != n_markers or not 0 < shape[2] <= refs.shape[1] or shape[3] != 3:
-            raise ValueError("per-take marker placements do not match the marker set")
-        if np.isinf(take_local).any():  # NaN: a take without that triple
+        take_local = checks.numeric("placement_take_local", arrays["placement_take_local"], "f").astype(np.float64)
+        checks.shaped("placement_take_local", take_local, (n_takes, n_markers, None, 3))
+        if not 0 < take_local.shape[2] <= n_triples:
+            raise ValueError("placement_take_local keeps more triples than placement_refs lists")
+        if np.isinf(take_local).any():
             raise ValueError("per-take marker placements hold infinite positions")
-    return Placements(refs=refs.astype(np.int64), local=local, spread=spread, take_local=take_local)
+        checks.positions("placement_take_local", take_local, allow_nan=True)  # NaN: a take without that triple
+    return Placements(refs=refs, local=local, spread=spread, take_local=take_local)
 
 
 class BodyPoseFiller(BaseEstimator):

@@ -17,11 +17,13 @@ import numpy as np
 from sklearn.ensemble import RandomForestClassifier
 
 from mocap_core.fillers.body_space import complete_body_poses
-from mocap_core.fillers.global_pca import GlobalPCAFiller
+from mocap_core.fillers.global_pca import GlobalPCAFiller, linear_model_arrays, linear_model_from_arrays
+from mocap_core.io import model_checks as checks
 from mocap_core.kernels.forest import ForestArrays
-from mocap_core.kernels.hierarchy import divisive_two_means, segment_feature
+from mocap_core.kernels.hierarchy import check_hierarchy, divisive_two_means, segment_feature
 from mocap_core.kernels.segmentation import ppca_segment
 from mocap_core.kernels.subspace import fit_pca, missing_patterns, solve_missing
+from mocap_core.markerset import MarkerSet
 from mocap_core.result import FillResult
 from mocap_core.take import Take
 
@@ -175,6 +177,49 @@ class LiuMcMillanFiller(GlobalPCAFiller):
     @property
     def n_local_models_(self) -> int:
         return len(self.local_models_)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        arrays = super().to_arrays()
+        arrays |= {"segment_lengths": self.segment_lengths_, "segment_cluster": self.segment_cluster_}
+        for i, local in enumerate(self.local_models_):
+            arrays |= linear_model_arrays(local, f"local{i}_")
+        return arrays | self.forest_.to_arrays("forest_")
+
+    def model_summary(self) -> dict[str, int]:
+        return super().model_summary() | {"segments": self.n_segments_, "local_models": self.n_local_models_}
+
+    def check_hyper_parameters(self, n_markers: int) -> None:
+        super().check_hyper_parameters(n_markers)
+        params, owner = self.get_params(), self.method
+        for key, low, high in (
+            ("n_local_components", 1, 10_000),
+            ("history", 0, 10_000),  # frames: 83 s at 120 Hz, far beyond the paper's 20
+            ("segment_window", 2, 10**7),
+            ("segment_step", 1, 10**7),
+            ("min_cluster_frames", 1, 10**9),
+            ("n_trees", 1, 10_000),
+            ("min_samples_leaf", 1, 10**9),
+            ("seed", 0, 2**32 - 1),  # scikit-learn's random_state range
+        ):
+            checks.in_range(owner, params, key, low, high, integer=True)
+        checks.open_range(owner, params, "segment_variance", 0.0, 1.0)
+        checks.open_range(owner, params, "segment_threshold", 0.0, 1e6)
+        checks.open_range(owner, params, "cluster_tolerance", 0.0, 1e9)
+
+    def _restore(self, arrays, marker_set: MarkerSet, training_files: Sequence[dict], n_training_frames: int) -> None:
+        super()._restore(arrays, marker_set, training_files, n_training_frames)
+        dim = self.body_space_.dimension
+        self.segment_lengths_ = np.asarray(arrays["segment_lengths"])
+        self.segment_cluster_ = np.asarray(arrays["segment_cluster"])
+        n_local = check_hierarchy(self.segment_lengths_, self.segment_cluster_, n_training_frames)
+        most = min(self.n_local_components, dim)
+        self.local_models_ = [
+            linear_model_from_arrays(arrays, f"local{i}_", f"local model {i}", dim, most) for i in range(n_local)
+        ]
+        self.forest_ = ForestArrays.from_arrays(arrays, "forest_", dim, checks.MAX_POSITION_MM)
+        classes = self.forest_.classes
+        if classes.min() < 0 or classes.max() >= n_local or len(self.forest_.roots) != self.n_trees:
+            raise ValueError("forest does not match the local models or n_trees")
 
     def classify(self, complete_poses: np.ndarray) -> np.ndarray:
         return self.forest_.predict(complete_poses)

@@ -1,10 +1,16 @@
 """Model directories: arrays in an npz (loaded without pickle), JSON metadata with checksums.
 
-Nothing in a model directory is ever executed: the forest is stored as its trees' arrays.
-Loading checks, cheapest first: file sizes, the JSON's own checksum (``content_sha256``,
-over everything else in it, so an edited label list is refused), its schema, the arrays'
-checksum, each array's declared size, then every array's shape against the marker set and
-its values for being finite. Every message names the model directory.
+The store handles files, metadata, checksums and the schema; each trained filler writes and
+reads its own arrays (``to_arrays`` / ``from_arrays``), found by the method name the metadata
+records. Nothing in a model directory is ever executed: the forest is stored as its trees'
+arrays. Loading checks, cheapest first: file sizes, the JSON's own checksum
+(``content_sha256``, over everything else in it), its schema (keys, marker set, hyper-parameters
+by type and range, training files), the arrays' checksum, their declared size, then the
+filler's check of every array (shape, finite, in a physical range, covariances positive
+definite) and that the npz holds no member the filler does not read. The checksums catch
+accidents (a damaged or truncated file), not edits: whoever can edit a file can recompute
+them. The content checks catch what no training produces, not a plausible forged model.
+Every refusal is one line naming the model directory.
 """
 
 from __future__ import annotations
@@ -14,32 +20,76 @@ import json
 import re
 import time
 import zipfile
+import zlib
+from collections.abc import Iterator, Mapping, Sequence
 from importlib import metadata
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
-from mocap_core.fillers.body_space import BodySpace
-from mocap_core.fillers.global_pca import GlobalPCAFiller, linear_model_arrays, linear_model_from_arrays
-from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.parameters import coerce_params
 from mocap_core.io.files import atomic_write, file_sha256
-from mocap_core.kernels.forest import ForestArrays
-from mocap_core.kernels.subspace import LinearModel
-from mocap_core.markerset import MarkerSet
+from mocap_core.markerset import BUILTIN_MARKER_SETS, LEFT_SHOULDER, ORIGIN_MARKER, RIGHT_SHOULDER, MarkerSet
 
 FORMAT_NAME = "mocap-fill-model"
 FORMAT_VERSION = 3
 METADATA_FILE = "model.json"
 ARRAYS_FILE = "arrays.npz"
-MODEL_CLASSES = {"liu2006": LiuMcMillanFiller, "global-pca": GlobalPCAFiller}
 MAX_METADATA_BYTES = 16 * 2**20
 MAX_ARRAYS_BYTES = 2 * 2**30  # far above any real model (cmu41: a few MB), far below memory
+MIN_TRAINING_FRAMES = 10  # training refuses fewer fully observed frames
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
+_METADATA_KEYS = {
+    "format",
+    "format_version",
+    "method",
+    "marker_set",
+    "hyper_parameters",
+    "training_files",
+    "n_training_frames",
+    "summary",
+    "files",
+    "created_utc",
+    "mocap_fill_version",
+    "content_sha256",
+}
+_TRAINING_FILE_KEYS = {"name": str, "path": str, "sha256": str, "frames": int}
 
 
 class ModelFileError(ValueError):
     """A model directory that cannot be loaded, with the reason."""
+
+
+class StoredFiller(Protocol):
+    """What a trained filler offers the store (``GlobalPCAFiller`` and its subclasses)."""
+
+    method: str
+    marker_set_: MarkerSet
+    training_files_: list[dict]
+    n_training_frames_: int
+
+    def get_params(self, deep: bool = True) -> dict: ...
+    def check_hyper_parameters(self, n_markers: int) -> None: ...
+    def to_arrays(self) -> dict[str, np.ndarray]: ...
+    def model_summary(self) -> dict[str, int]: ...
+
+    @classmethod
+    def from_arrays(
+        cls, arrays: Mapping, params: Mapping, marker_set: MarkerSet, training_files: Sequence[dict], n: int
+    ) -> StoredFiller: ...
+
+
+def stored_class(method: object) -> type[StoredFiller]:
+    """The filler class that stores ``method`` models; ``ValueError`` for any other name."""
+    from mocap_core.fillers.registry import FILLERS  # at call time: the store imports no filler
+
+    cls = FILLERS.get(method) if isinstance(method, str) else None
+    if cls is None or not callable(getattr(cls, "from_arrays", None)):
+        storable = sorted(name for name, c in FILLERS.items() if callable(getattr(c, "from_arrays", None)))
+        raise ValueError(f"unknown model method {method!r} (models store {', '.join(storable)})")
+    return cls
 
 
 def _package_version() -> str:
@@ -54,42 +104,30 @@ def _content_sha256(meta: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def _state_arrays(model: GlobalPCAFiller) -> dict[str, np.ndarray]:
-    arrays = model.body_space_.to_arrays()
-    arrays |= linear_model_arrays(model.global_model_, "global_")
-    if isinstance(model, LiuMcMillanFiller):
-        arrays["segment_lengths"] = model.segment_lengths_
-        arrays["segment_cluster"] = model.segment_cluster_
-        for i, local in enumerate(model.local_models_):
-            arrays |= linear_model_arrays(local, f"local{i}_")
-        arrays |= model.forest_.to_arrays("forest_")
-    return arrays
-
-
-def save_model(model: GlobalPCAFiller, directory: str | Path) -> Path:
+def save_model(model: StoredFiller, directory: str | Path) -> Path:
     """Write ``model`` to ``directory``; the metadata file is written last, so a directory
-    with a valid ``model.json`` always has the arrays it names."""
-    if model.method not in MODEL_CLASSES or not hasattr(model, "global_model_"):
-        raise ValueError("only fitted liu2006 or global-pca models can be saved")
+    with a valid ``model.json`` always has the arrays it names. The arrays are checked as
+    loading checks them first, so nothing is written that would be refused."""
+    cls = stored_class(getattr(model, "method", None))
+    if not isinstance(model, cls):
+        raise ValueError(f"a {type(model).__name__} cannot be saved as a {model.method} model")
+    check_is_fitted(model)
+    arrays = model.to_arrays()
+    params = model.get_params()
+    cls.from_arrays(arrays, params, model.marker_set_, model.training_files_, model.n_training_frames_)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     arrays_path = directory / ARRAYS_FILE
-    arrays = _state_arrays(model)
     atomic_write(arrays_path, lambda tmp: np.savez_compressed(str(tmp), **arrays))  # tmp ends in .npz
     meta = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
         "method": model.method,
         "marker_set": model.marker_set_.to_dict(),
-        "hyper_parameters": model.get_params(),
+        "hyper_parameters": params,
         "training_files": model.training_files_,
         "n_training_frames": model.n_training_frames_,
-        "summary": {"global_components": model.global_model_.n_components}
-        | (
-            {"segments": model.n_segments_, "local_models": model.n_local_models_}
-            if isinstance(model, LiuMcMillanFiller)
-            else {}
-        ),
+        "summary": model.model_summary(),
         "files": {ARRAYS_FILE: file_sha256(arrays_path)},
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "mocap_fill_version": _package_version(),
@@ -124,7 +162,7 @@ def read_metadata(directory: str | Path) -> dict:
         raise ModelFileError(f"{path}: {path.stat().st_size} bytes, too large for model metadata")
     try:
         meta = json.loads(path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ModelFileError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise ModelFileError(f"{path}: not a mocap-fill model")
@@ -137,33 +175,103 @@ def read_metadata(directory: str | Path) -> dict:
         raise ModelFileError(f"{path}: content checksum does not match (the file was edited or damaged)")
     try:
         _check_schema(meta)
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFileError(f"{path}: {exc}") from None
+    except KeyError as exc:
+        raise ModelFileError(f"{path}: missing key {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: {_one_line(exc)}") from None
     return meta
 
 
 def _check_schema(meta: dict) -> None:
-    if meta.get("method") not in MODEL_CLASSES:
-        raise ValueError(f"unknown model method {meta.get('method')!r}")
-    labels = meta["marker_set"]["labels"]
-    if not isinstance(labels, list) or not all(isinstance(x, str) and x for x in labels):
-        raise ValueError("marker_set.labels must be a list of non-empty strings")
-    MarkerSet.from_dict(meta["marker_set"])  # duplicates, empty
+    unknown = sorted(set(meta) - _METADATA_KEYS)
+    if unknown:
+        raise ValueError(f"unknown key(s) {', '.join(map(repr, unknown))}")
+    cls = stored_class(meta.get("method"))
+    marker_set = _checked_marker_set(meta["marker_set"])
     if not isinstance(meta["hyper_parameters"], dict):
         raise ValueError("hyper_parameters must be an object")
-    cls = MODEL_CLASSES[meta["method"]]
-    coerce_params(f"{meta['method']} hyper-parameters", cls().get_params(), meta["hyper_parameters"])
-    if not isinstance(meta["training_files"], list) or not all(isinstance(t, dict) for t in meta["training_files"]):
-        raise ValueError("training_files must be a list of objects")
+    params = coerce_params(f"{meta['method']} hyper-parameters", cls().get_params(), meta["hyper_parameters"])
+    cls(**params).check_hyper_parameters(len(marker_set))
+    _check_training_files(meta["training_files"])
     frames = meta["n_training_frames"]
-    if not isinstance(frames, int) or isinstance(frames, bool) or frames < 0:
-        raise ValueError("n_training_frames must be a non-negative integer")
-    digest = (meta.get("files") or {}).get(ARRAYS_FILE)
-    if not isinstance(digest, str) or not _HEX64.match(digest):
-        raise ValueError(f"files.{ARRAYS_FILE} must be a sha256")
+    if not isinstance(frames, int) or isinstance(frames, bool) or not MIN_TRAINING_FRAMES <= frames < 2**40:
+        raise ValueError(f"n_training_frames must be an integer of at least {MIN_TRAINING_FRAMES}")
+    summary = meta["summary"]
+    if not isinstance(summary, dict) or not all(_is_count(v) for v in summary.values()):
+        raise ValueError("summary must be an object of counts")
+    files = meta["files"]
+    if not isinstance(files, dict) or set(files) != {ARRAYS_FILE} or not _HEX64.match(str(files[ARRAYS_FILE])):
+        raise ValueError(f"files must name {ARRAYS_FILE} alone, with its sha256")
+    if not all(isinstance(meta[k], str) for k in ("created_utc", "mocap_fill_version")):
+        raise ValueError("created_utc and mocap_fill_version must be text")
 
 
-def load_model(directory: str | Path) -> GlobalPCAFiller:
+def _is_count(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _checked_marker_set(data: object) -> MarkerSet:
+    """The metadata's marker set: unique non-empty labels with the body-frame markers, and
+    exactly the built-in labels in their order when it carries a built-in set's name."""
+    if not isinstance(data, dict) or set(data) != {"name", "labels"} or not isinstance(data["name"], str):
+        raise ValueError("marker_set must be an object with a name and labels")
+    labels = data["labels"]
+    if not isinstance(labels, list) or not all(isinstance(x, str) and x.strip() == x and x for x in labels):
+        raise ValueError("marker_set.labels must be a list of non-empty labels without surrounding blanks")
+    marker_set = MarkerSet.from_dict(data)  # duplicates, empty
+    builtin = BUILTIN_MARKER_SETS.get(marker_set.name)
+    if builtin is not None and builtin.labels != marker_set.labels:
+        moved = [f"{a}->{b}" for a, b in zip(builtin.labels, marker_set.labels, strict=False) if a != b][:3]
+        detail = ", ".join(moved) if moved else f"{len(marker_set)} labels, not {len(builtin)}"
+        raise ValueError(f"marker_set labels differ from the built-in {builtin.name} set ({detail})")
+    if not marker_set.has_body_frame_markers():
+        raise ValueError(f"marker_set lacks {ORIGIN_MARKER}, {LEFT_SHOULDER} or {RIGHT_SHOULDER}")
+    return marker_set
+
+
+def _check_training_files(files: object) -> None:
+    if not isinstance(files, list) or not files:
+        raise ValueError("training_files must be a non-empty list")
+    for entry in files:
+        if not isinstance(entry, dict) or set(entry) != set(_TRAINING_FILE_KEYS):
+            raise ValueError(f"training_files entries must have exactly {', '.join(_TRAINING_FILE_KEYS)}")
+        if not all(isinstance(entry[k], t) and not isinstance(entry[k], bool) for k, t in _TRAINING_FILE_KEYS.items()):
+            raise ValueError("training_files entries have a value of the wrong type")
+        if (entry["sha256"] and not _HEX64.match(entry["sha256"])) or entry["frames"] < 0:
+            raise ValueError(f"training_files entry {entry['name']!r} has an invalid sha256 or frame count")
+
+
+class _Members(Mapping):
+    """The npz's members as a mapping that records which ones the filler reads, so members
+    it does not know can be refused; every value read is a plain numeric array."""
+
+    def __init__(self, npz: np.lib.npyio.NpzFile):
+        self._npz = npz
+        self.read: set[str] = set()
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name not in self._npz.files:
+            raise ValueError(f"{ARRAYS_FILE} has no member {name!r}")
+        self.read.add(name)
+        try:
+            value = self._npz[name]
+        except ValueError as exc:  # an object array: allow_pickle=False refuses it
+            raise ValueError(f"{ARRAYS_FILE} member {name!r} cannot be read without pickle ({exc})") from None
+        if value.dtype.kind not in "biuf":
+            raise ValueError(f"{ARRAYS_FILE} member {name!r} has dtype {value.dtype}, not numbers")
+        return value
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._npz.files
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._npz.files)
+
+    def __len__(self) -> int:
+        return len(self._npz.files)
+
+
+def load_model(directory: str | Path) -> StoredFiller:
     """Load a model directory after every check in the module docstring."""
     directory = Path(directory)
     meta = read_metadata(directory)
@@ -177,17 +285,31 @@ def load_model(directory: str | Path) -> GlobalPCAFiller:
             f"{directory}: {ARRAYS_FILE} checksum does not match {METADATA_FILE} (changed or truncated)"
         )
     _check_declared_sizes(directory, arrays_path)
-    cls = MODEL_CLASSES[meta["method"]]
+    cls = stored_class(meta["method"])
     params = coerce_params(meta["method"], cls().get_params(), meta["hyper_parameters"])
-    model = cls(**params)
+    marker_set = MarkerSet.from_dict(meta["marker_set"])
     try:
-        with np.load(arrays_path, allow_pickle=False) as arrays:
-            _restore(model, arrays, meta)
-    except ModelFileError as exc:
-        raise ModelFileError(f"{directory}: {exc}") from None
-    except (KeyError, ValueError, TypeError, zipfile.BadZipFile) as exc:
-        raise ModelFileError(f"{directory}: model arrays are inconsistent ({exc})") from None
+        with np.load(arrays_path, allow_pickle=False) as npz:
+            members = _Members(npz)
+            model = cls.from_arrays(members, params, marker_set, meta["training_files"], meta["n_training_frames"])
+            unread = sorted(set(npz.files) - members.read)
+    except (ValueError, KeyError, TypeError, EOFError, OSError, zipfile.BadZipFile, zlib.error) as exc:
+        raise ModelFileError(f"{directory}: {_one_line(exc)}") from None
+    if unread:
+        raise ModelFileError(
+            f"{directory}: {ARRAYS_FILE} has member(s) no {meta['method']} model has: {', '.join(unread)}"
+        )
+    if model.model_summary() != meta["summary"]:
+        raise ModelFileError(f"{directory}: {METADATA_FILE} summary {meta['summary']} does not match the arrays")
     return model
+
+
+def _one_line(exc: BaseException) -> str:
+    """The reason on one line; errors that are not the checks' own say what kind they are."""
+    text = " ".join(str(exc).split())
+    if isinstance(exc, ValueError) and not isinstance(exc, zipfile.BadZipFile | np.linalg.LinAlgError) and text:
+        return text
+    return f"model arrays are inconsistent ({type(exc).__name__}: {text})"
 
 
 def _check_declared_sizes(directory: Path, arrays_path: Path) -> None:
@@ -199,30 +321,3 @@ def _check_declared_sizes(directory: Path, arrays_path: Path) -> None:
         raise ModelFileError(f"{directory}: {ARRAYS_FILE} is not an npz archive ({exc})") from None
     if total > MAX_ARRAYS_BYTES:
         raise ModelFileError(f"{directory}: {ARRAYS_FILE} declares {total} bytes of arrays, too large for a model")
-
-
-def _finite_model(model: LinearModel, name: str, dim: int) -> LinearModel:
-    if model.mean.shape != (dim,) or model.components.ndim != 2 or model.components.shape[1] != dim:
-        raise ModelFileError(f"{name} does not match the marker set ({dim} coordinates)")
-    if not (np.isfinite(model.mean).all() and np.isfinite(model.components).all()):
-        raise ModelFileError(f"{name} holds non-finite values")
-    return model
-
-
-def _restore(model: GlobalPCAFiller, arrays, meta: dict) -> None:
-    model.body_space_ = BodySpace.from_arrays(
-        arrays, MarkerSet.from_dict(meta["marker_set"]), meta["training_files"], meta["n_training_frames"]
-    )
-    dim = model.body_space_.dimension
-    model.global_model_ = _finite_model(linear_model_from_arrays(arrays, "global_"), "global model", dim)
-    if isinstance(model, LiuMcMillanFiller):
-        model.segment_lengths_ = np.asarray(arrays["segment_lengths"])
-        model.segment_cluster_ = np.asarray(arrays["segment_cluster"])
-        n_local = int(model.segment_cluster_.max()) + 1 if model.segment_cluster_.size else 0
-        model.local_models_ = [
-            _finite_model(linear_model_from_arrays(arrays, f"local{i}_"), f"local model {i}", dim)
-            for i in range(n_local)
-        ]
-        model.forest_ = ForestArrays.from_arrays(arrays, "forest_")
-        if model.forest_.classes.max() >= n_local or model.forest_.feature.max() >= dim:
-            raise ModelFileError("forest does not match the local models or the marker set")

@@ -49,28 +49,52 @@ class ForestArrays:
         return {f"{prefix}{name}": getattr(self, name) for name in self.__dataclass_fields__}
 
     @classmethod
-    def from_arrays(cls, arrays, prefix: str) -> ForestArrays:
+    def from_arrays(cls, arrays, prefix: str, n_features: int, threshold_limit: float) -> ForestArrays:
+        """The forest saved by ``to_arrays``, checked by ``validate``."""
         forest = cls(**{name: np.asarray(arrays[f"{prefix}{name}"]) for name in cls.__dataclass_fields__})
-        forest.validate()
+        forest.validate(n_features, threshold_limit)
         return forest
 
-    def validate(self) -> None:
+    def validate(self, n_features: int, threshold_limit: float) -> None:
+        """Raise ``ValueError`` unless these arrays are trees that evaluation walks from each root
+        to a leaf: consistent shapes, children inside their own tree and after their parent,
+        features below ``n_features``, finite thresholds within +-``threshold_limit`` and leaf
+        values that are class fractions."""
+        integers = (self.left, self.right, self.feature, self.roots, self.classes)
+        floats = (self.threshold, self.leaf_value)
+        if any(a.dtype.kind not in "iu" for a in integers) or any(a.dtype.kind != "f" for a in floats):
+            raise ValueError("forest arrays are not stored as integers and floats")
         n = len(self.left)
+        if any(a.ndim != 1 for a in (*integers, self.threshold)) or self.leaf_value.ndim != 2:
+            raise ValueError("forest arrays have the wrong number of dimensions")
         if not (len(self.right) == len(self.feature) == len(self.threshold) == len(self.leaf_value) == n):
             raise ValueError("forest arrays have inconsistent lengths")
+        if self.roots.size == 0 or self.roots[0] != 0 or np.any(np.diff(self.roots) <= 0) or self.roots[-1] >= n:
+            raise ValueError("forest roots do not start each tree in order inside the node table")
         inner = self.left >= 0
+        if np.any(inner != (self.right >= 0)) or np.any(self.left[~inner] != -1) or np.any(self.right[~inner] != -1):
+            raise ValueError("forest arrays have a node with one child, or an invalid leaf marker")
         for child in (self.left[inner], self.right[inner]):
-            if child.size and (child.min() < 0 or child.max() >= n):
+            if child.size and child.max() >= n:
                 raise ValueError("forest arrays point outside the node table")
-        # Children always come after their parent, so evaluation cannot loop forever.
-        if np.any(self.left[inner] <= np.flatnonzero(inner)) or np.any(self.right[inner] <= np.flatnonzero(inner)):
-            raise ValueError("forest arrays are not a tree (a child precedes its parent)")
-        if np.any(self.feature < 0):
-            raise ValueError("forest arrays name a negative feature")
-        if self.roots.size == 0 or self.roots.min() < 0 or self.roots.max() >= n:
-            raise ValueError("forest roots point outside the node table")
-        if self.leaf_value.shape[1] != len(self.classes):
-            raise ValueError("forest leaf values do not match its classes")
+        parents = np.flatnonzero(inner)
+        tree = np.searchsorted(self.roots, np.arange(n), side="right") - 1
+        for child in (self.left[inner], self.right[inner]):
+            # Children always come after their parent, so evaluation cannot loop forever.
+            if np.any(child <= parents):
+                raise ValueError("forest arrays are not a tree (a child precedes its parent)")
+            if np.any(tree[child] != tree[parents]):
+                raise ValueError("forest arrays link a node to another tree")
+        if np.any(self.feature < 0) or np.any(self.feature >= n_features):
+            raise ValueError(f"forest arrays name features outside [0, {n_features})")
+        if not np.isfinite(self.threshold).all() or np.abs(self.threshold).max() > threshold_limit:
+            raise ValueError(f"forest thresholds are not finite within {threshold_limit:g}")
+        classes = len(self.classes)
+        if classes == 0 or self.leaf_value.shape[1] != classes or np.any(np.diff(self.classes) <= 0):
+            raise ValueError("forest leaf values do not match its classes, or its classes repeat")
+        values = self.leaf_value
+        if not np.isfinite(values).all() or values.min() < 0 or np.abs(values.sum(axis=1) - 1).max() > 1e-9:
+            raise ValueError("forest leaf values are not class fractions (finite, from 0 to 1, summing to 1)")
 
     def predict_proba(self, x: np.ndarray) -> np.ndarray:
         """Mean class fractions over trees; X is compared in float32 as scikit-learn does."""

@@ -49,3 +49,20 @@ def divisive_two_means(
     for cluster, members in enumerate(done):
         labels[members] = cluster
     return labels
+
+
+def check_hierarchy(segment_lengths: np.ndarray, segment_cluster: np.ndarray, n_frames: int) -> int:
+    """Raise ``ValueError`` unless these are what ``divisive_two_means`` and the segmentation
+    give for ``n_frames`` complete frames: one positive length and one cluster id per segment,
+    lengths summing to the frames, and every id from 0 to the largest used. Returns the number
+    of clusters."""
+    lengths, clusters = np.asarray(segment_lengths), np.asarray(segment_cluster)
+    if lengths.dtype.kind not in "iu" or clusters.dtype.kind not in "iu":
+        raise ValueError("segment lengths and clusters are not stored as integers")
+    if lengths.ndim != 1 or clusters.shape != lengths.shape or lengths.size == 0:
+        raise ValueError(f"segment lengths {lengths.shape} and clusters {clusters.shape} are not one per segment")
+    if lengths.min() < 1 or int(lengths.sum()) != n_frames:
+        raise ValueError(f"segment lengths are not positive or do not sum to the {n_frames} training frames")
+    if clusters.min() < 0 or np.unique(clusters).size != int(clusters.max()) + 1:
+        raise ValueError("segment clusters do not number the clusters from 0 without a gap")
+    return int(clusters.max()) + 1

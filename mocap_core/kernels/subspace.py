@@ -18,6 +18,23 @@ class LinearModel:
     def n_components(self) -> int:
         return self.components.shape[0]
 
+    def validate(self, name: str, dim: int, max_components: int, limit: float) -> None:
+        """Raise ``ValueError`` unless the mean is (dim,) and finite within +-``limit``, and the
+        components are 1 to ``max_components`` finite orthonormal rows of length ``dim``."""
+        if self.mean.dtype.kind != "f" or self.components.dtype.kind != "f":
+            raise ValueError(f"{name} is not stored as floats")
+        if self.mean.shape != (dim,) or self.components.ndim != 2 or self.components.shape[1] != dim:
+            raise ValueError(f"{name} does not match the marker set ({dim} coordinates)")
+        if not 1 <= self.n_components <= max_components:
+            raise ValueError(f"{name} has {self.n_components} components, expected 1 to {max_components}")
+        if not (np.isfinite(self.mean).all() and np.isfinite(self.components).all()):
+            raise ValueError(f"{name} holds non-finite values")
+        if np.abs(self.mean).max() > limit:
+            raise ValueError(f"{name} has a mean pose beyond {limit:g} mm")
+        gram = self.components @ self.components.T
+        if np.abs(gram - np.eye(self.n_components)).max() > 1e-6:
+            raise ValueError(f"{name} components are not orthonormal")
+
 
 def fit_pca(poses: np.ndarray, n_components: int | None = None, variance: float | None = None) -> LinearModel:
     """PCA of complete poses (frames, d), by count or by retained variance fraction."""
