@@ -72,7 +72,7 @@ def test_pickled_arrays_are_never_loaded(tmp_path, liu_model_small):
     with open(arrays, "wb") as handle:
         np.savez(handle, **content)
     _rewrite_meta(tmp_path / "m", lambda meta: meta["files"].update({"arrays.npz": _sha(arrays)}))
-    with pytest.raises(ModelFileError, match="member .template. cannot be read without pickle"):
+    with pytest.raises(ModelFileError, match=r"member 'template' cannot be read without pickle"):
         load_model(tmp_path / "m")
 
 
@@ -136,3 +136,38 @@ def test_written_files_honour_the_umask(tmp_path, liu_model_small):
         os.umask(old)
     for name in ("model.json", "arrays.npz"):
         assert stat.S_IMODE((tmp_path / "m" / name).stat().st_mode) == 0o644, name
+
+
+def test_the_store_imports_no_filler():
+    """Each filler reads and writes its own arrays; the store finds it by method name at call time."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(model_store.__file__).read_text())
+    top_level = [node.module for node in tree.body if isinstance(node, ast.ImportFrom)]
+    fillers = [m for m in top_level if m.startswith("mocap_core.fillers") and m != "mocap_core.fillers.parameters"]
+    assert fillers == []
+    assert any(m == "mocap_core.io.files" for m in top_level)  # the walk sees the store's imports
+
+
+def test_only_fitted_trained_fillers_are_saved(tmp_path, liu_model_small):
+    from sklearn.exceptions import NotFittedError
+
+    from mocap_core import LiuMcMillanFiller
+    from mocap_core.fillers.adaptive import AdaptiveFiller
+
+    with pytest.raises(NotFittedError):
+        save_model(LiuMcMillanFiller(), tmp_path / "m")
+    with pytest.raises(ValueError, match="unknown model method 'adaptive'"):
+        save_model(AdaptiveFiller(prior_model=liu_model_small), tmp_path / "m")
+    assert not (tmp_path / "m").exists()
+
+
+def test_global_pca_model_round_trip(tmp_path, liu_model_small, sample_takes):
+    model = liu_model_small.as_global_pca()
+    save_model(model, tmp_path / "m")
+    loaded = load_model(tmp_path / "m")
+    assert type(loaded).__name__ == "GlobalPCAFiller" and set(loaded.to_arrays()) == set(model.to_arrays())
+    take = sample_takes["85_02.c3d"]
+    gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 8, 120, 2) & take.observed)
+    np.testing.assert_array_equal(loaded.fill(gapped).take.positions, model.fill(gapped).take.positions)
