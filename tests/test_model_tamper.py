@@ -91,6 +91,11 @@ def _as_global_pca(meta):
     meta["hyper_parameters"] = {k: params[k] for k in ("global_variance", "min_observed_markers")}
 
 
+def _into_next_tree(arrays):
+    """The first tree's root split into the next trees' roots (each tree of this model is a leaf)."""
+    arrays["forest_left"][0], arrays["forest_right"][0] = arrays["forest_roots"][1:3]
+
+
 def _without_c7(arrays):
     index = arrays["template_index"]
     arrays["template_index"] = np.where(index == 4, 5, index)  # C7 -> T10, which is not in it
@@ -128,7 +133,8 @@ ARRAY_TAMPERS = {
     "NaN forest leaf value": (_array("forest_leaf_value", _at((0, 0), np.nan)), "not class fractions"),
     "forest leaf values doubled": (_array("forest_leaf_value", lambda v: 2 * v), "not class fractions"),
     "forest feature beyond the poses": (_array("forest_feature", _at(0, 500)), "features outside"),
-    "forest child into another tree": (_array("forest_left", _at(0, 1)), "one child"),
+    "forest node with one child": (_array("forest_left", _at(0, 1)), "one child"),
+    "forest child in another tree": (_into_next_tree, "link a node to another tree"),
     "forest tree dropped": (_array("forest_roots", lambda r: r[:-1]), "n_trees"),
     "forest class of no local model": (_array("forest_classes", lambda c: c + 5), "not match the local models"),
     "infinite placement spread": (_inf_spread, "placement_spread of the listed triples holds non-finite"),
