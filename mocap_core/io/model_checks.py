@@ -69,9 +69,13 @@ def covariance(name: str, matrix: np.ndarray, floor: float) -> np.ndarray:
     scale = max(float(np.abs(matrix).max()), 1.0)
     if np.abs(matrix - matrix.T).max() > SYMMETRY_TOLERANCE * scale:
         raise ValueError(f"{name} is not symmetric")
-    smallest = float(np.linalg.eigvalsh(matrix)[0])
-    if smallest < floor:
-        raise ValueError(f"{name} is not positive definite (smallest eigenvalue {smallest:.3g}, at least {floor:g})")
+    try:  # a Cholesky factor exists iff every eigenvalue exceeds the floor; cheaper than eigenvalues
+        np.linalg.cholesky(matrix - floor * np.eye(len(matrix)))
+    except np.linalg.LinAlgError:
+        smallest = float(np.linalg.eigvalsh(matrix)[0])
+        raise ValueError(
+            f"{name} is not positive definite (smallest eigenvalue {smallest:.3g}, at least {floor:g})"
+        ) from None
     return matrix
 
 
