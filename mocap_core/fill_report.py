@@ -10,6 +10,16 @@ from mocap_core.take import Take, gap_runs
 # Filled samples with an estimated standard deviation above this are counted as uncertain.
 UNCERTAIN_STD_MM = 50.0
 
+# Why samples of a gap were left missing: a short key (for pictures and tables) and the text
+# fill.json gives.
+LEFT_MISSING_REASONS = {
+    "absent": "marker absent from the file (not written, not filled)",
+    "never_seen": "marker never observed in the take and the method cannot estimate it",
+    "few_markers": "too few markers observed in some frames (fewer than 4)",
+    "uncertain": "estimate too uncertain (standard deviation above the limit) or body frame not found",
+    "no_estimate": "the method could not estimate these samples",
+}
+
 
 def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNCERTAIN_STD_MM) -> dict:
     """Gaps of the original take with, for each, the samples filled and left and the
@@ -31,9 +41,11 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
             }
             if std is not None and filled.any():
                 values = std[start:stop, column][filled]
-                entry["std_mm_mean"] = round(float(np.nanmean(values)), 2)
-                entry["std_mm_max"] = round(float(np.nanmax(values)), 2)
-                entry["uncertain"] = int((values > uncertain_std_mm).sum())
+                known = values[np.isfinite(values)]  # a method may give no std for some samples
+                if known.size:
+                    entry["std_mm_mean"] = round(float(known.mean()), 2)
+                    entry["std_mm_max"] = round(float(known.max()), 2)
+                entry["uncertain"] = int((known > uncertain_std_mm).sum())
             if entry["left_missing"]:
                 entry["reason"] = _reason(original, result, column, start, stop)
             gaps.append(entry)
@@ -50,21 +62,36 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
         "samples_filled": result.n_filled,
         "samples_left_missing": result.n_unfilled,
         "uncertain_std_mm": uncertain_std_mm,
-        "samples_uncertain": int(np.nansum(result.std_mm[result.filled] > uncertain_std_mm))
-        if result.std_mm is not None
-        else None,
+        "samples_uncertain": _count_above(result.std_mm, result.filled, uncertain_std_mm),
+        "std_mm_max": _largest(result.std_mm, result.filled),
         "gap_list": gaps,
     }
 
 
+def _count_above(std: np.ndarray | None, filled: np.ndarray, limit: float) -> int | None:
+    if std is None:
+        return None
+    values = std[filled]
+    return int((values[np.isfinite(values)] > limit).sum())
+
+
+def _largest(std: np.ndarray | None, filled: np.ndarray) -> float | None:
+    """The largest estimated standard deviation of a filled sample (None without one)."""
+    if std is None:
+        return None
+    values = std[filled]
+    values = values[np.isfinite(values)]
+    return round(float(values.max()), 2) if values.size else None
+
+
 def _reason(original: Take, result: FillResult, column: int, start: int, stop: int) -> str:
     if original.labels[column] in original.absent_markers:
-        return "marker absent from the file (not written, not filled)"
+        return LEFT_MISSING_REASONS["absent"]
     if not original.observed[:, column].any():
-        return "marker never observed in the take and the method cannot estimate it"
+        return LEFT_MISSING_REASONS["never_seen"]
     few = original.observed[start:stop].sum(axis=1) < 4
     if few.any():
-        return "too few markers observed in some frames (fewer than 4)"
+        return LEFT_MISSING_REASONS["few_markers"]
     if result.std_mm is not None:
-        return "estimate too uncertain (standard deviation above the limit) or body frame not found"
-    return "the method could not estimate these samples"
+        return LEFT_MISSING_REASONS["uncertain"]
+    return LEFT_MISSING_REASONS["no_estimate"]

@@ -3,22 +3,28 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
-from mocap_core.fill_report import gap_report
+from mocap_core.batch_report import write_batch_report
+from mocap_core.fill_job import (
+    FILE_ERRORS,
+    OUTPUT_SUFFIXES,
+    Chosen,
+    FileFilled,
+    failure_line,
+    fill_file,
+    read_for_model,
+)
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.parameters import coerce_params, parse_assignments, parse_int_list
 from mocap_core.fillers.registry import METHODS, check_settings, filler_settings
 from mocap_core.io.c3d import C3DError
 from mocap_core.io.files import atomic_write
-from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated, write_filled_c3d_isolated
+from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
-from mocap_core.io.model_store import save_model
-from mocap_core.io.parquet import write_result_parquet
-from mocap_core.io.trc import write_trc
+from mocap_core.io.model_store import model_identity, save_model
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
 from mocap_core.take import Take, gap_runs, model_mismatch
@@ -67,52 +73,54 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_fill(args: argparse.Namespace) -> int:
     pairs = inputs_with_outputs(args.inputs)
     settings = fill_settings(args.method, args.set, args.max_std_mm)
+    out_dir = _output_folder(Path(args.out), [path for path, _ in pairs])
     methods, marker_set = build_methods([args.method], args.model, {args.method: settings})
     filler = methods[args.method]
-    run_record = {"method": filler.method, "settings": filler_settings(filler)}
+    run_record: dict = {"method": filler.method, "settings": filler_settings(filler)}
+    if args.model:
+        run_record["model"] = {"path": str(Path(args.model).resolve()), "sha256": model_identity(args.model)}
     if args.subject_take:
         subject_takes = _subject_takes(args.subject_take, marker_set, args.method)  # checked before the lookup
         filler = filler.for_subject(subject_takes)
         run_record["subject_takes"] = [{"path": str(Path(t.source_path)), "sha256": t.sha256} for t in subject_takes]
-    out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
-    failures = 0
+    failures: list[dict] = []
+    filled: list[FileFilled] = []
     claimed: dict[Path, Path] = {}
     with folder_lock(out_dir, timeout_s=args.lock_timeout_s):
         remove_stale_parts(out_dir)  # left by a killed run; no other job writes here now
         for path, relative in pairs:
-            suffix = {"trc": ".trc", "parquet": ".parquet"}.get(args.format, path.suffix)
-            target = out_dir / relative.with_suffix(suffix)
+            target = out_dir / relative.with_suffix(OUTPUT_SUFFIXES.get(args.format, path.suffix))
             try:
                 if target.resolve() == path.resolve():
                     raise C3DError(f"{path}: refusing to write over the input file")
                 if target in claimed:
                     raise C3DError(f"{path}: its output {target} is already taken by {claimed[target]}; skipped")
                 claimed[target] = path
-                # untrusted files are read and written in a child: a crash costs only that file
-                take = read_take_isolated(path, marker_set or _marker_set_option(args.marker_set, path))
-                needs_labels = marker_set is not None or args.format == "trc"
-                file_labels = marker_labels_isolated(path) if needs_labels else []
-                if marker_set is not None and (reason := model_mismatch(take, file_labels)):
-                    raise C3DError(f"{path}: {reason}")  # a model's set: the file must be of that set
-                result = filler.fill(take)
-                if args.format == "trc":  # the file's own column order, whichever method filled it
-                    write_trc(result.take.in_order(file_labels), target)
-                elif args.format == "parquet":
-                    write_result_parquet(take, result, target)
-                else:
-                    write_filled_c3d_isolated(path, result.take, target)
-                report = json.dumps(gap_report(take, result) | run_record, indent=1)
-                atomic_write(target.with_suffix(".fill.json"), lambda tmp, text=report: tmp.write_text(text))
-            except (C3DError, ValueError, OSError) as exc:
-                failures += 1
-                print(f"mocap-fill: {exc}", file=sys.stderr)
+                chosen_set = marker_set or _marker_set_option(args.marker_set, path)
+                take, labels = read_for_model(path, chosen_set, need_labels=args.format == "trc")
+                done = fill_file(path, Chosen(filler, take, labels, run_record), [target])
+            except FILE_ERRORS as exc:
+                failures.append({"file": str(path), "reason": failure_line(path, exc)})
+                print(f"mocap-fill: {failures[-1]['reason']}", file=sys.stderr)
                 continue
-            print(f"{path.name}: filled {result.n_filled} samples, {result.n_unfilled} left missing -> {target}")
+            filled.append(done)
+            n_filled, n_left = done.result.n_filled, done.result.n_unfilled
+            print(f"{path.name}: filled {n_filled} samples, {n_left} left missing -> {target}")
+        if args.report:
+            write_batch_report(out_dir, [d.report_path for d in filled], failures)
     if failures:
-        print(f"mocap-fill: {failures} of {len(pairs)} inputs failed", file=sys.stderr)
+        print(f"mocap-fill: {len(failures)} of {len(pairs)} inputs failed", file=sys.stderr)
         return 1
     return 0
+
+
+def _output_folder(out: Path, inputs: list[Path]) -> Path:
+    """``--out`` as a folder, refused in one line when it is a file (one of the inputs, say)."""
+    if out.exists() and not out.is_dir():
+        which = " (one of the inputs)" if any(out.resolve() == p.resolve() for p in inputs) else ""
+        raise ValueError(f"--out {out}: is a file{which}; give the folder to write the filled takes into")
+    return out
 
 
 def _subject_takes(paths: list[str], marker_set: MarkerSet | None, method: str) -> list[Take]:
@@ -157,12 +165,25 @@ def describe(path: Path, marker_set_spec: str) -> str:
 
 def cmd_info(args: argparse.Namespace) -> int:
     failures = 0
-    for path in expand_inputs(args.inputs):
+    paths = expand_inputs(args.inputs)
+    if args.plot and len(paths) > 1:
+        raise ValueError("--plot draws one take: give one FILE")
+    for path in paths:
         try:
             print(describe(path, args.marker_set))
-        except (C3DError, ValueError, OSError) as exc:
+            if args.plot:
+                from mocap_core.gap_picture import draw_gap_picture
+
+                take = read_take_isolated(path, _marker_set_option(args.marker_set, path))
+                labels = marker_labels_isolated(path)
+                target = Path(args.plot)
+                atomic_write(
+                    target, lambda tmp, take=take, labels=labels: draw_gap_picture(take, tmp, file_labels=labels)
+                )
+                print(f"  gap picture: {target}")
+        except FILE_ERRORS as exc:
             failures += 1
-            print(f"mocap-fill: {exc}", file=sys.stderr)
+            print(f"mocap-fill: {failure_line(path, exc)}", file=sys.stderr)
     return 1 if failures else 0
 
 
@@ -249,11 +270,15 @@ def build_parser() -> argparse.ArgumentParser:
     fill.add_argument(
         "--marker-set", default="file", help="spline/linear without --model: file (all its points), cmu41, ..."
     )
+    fill.add_argument(
+        "--report", action="store_true", help="also write OUT_DIR/report.html: every take, worst first, with its gaps"
+    )
     fill.set_defaults(func=cmd_fill)
 
     info = sub.add_parser("info", help="describe takes: frames, rate, markers and their gaps")
     info.add_argument("inputs", nargs="+", metavar="FILE")
     info.add_argument("--marker-set", default="file", help="file (all its points), cmu41, infer or a JSON file")
+    info.add_argument("--plot", metavar="OUT.png", help="draw the take's gaps (markers against time) into this PNG")
     info.set_defaults(func=cmd_info)
 
     evaluate = sub.add_parser("evaluate", help="score methods on test takes under the paper's protocol")

@@ -10,14 +10,13 @@ from pathlib import Path
 from prefect import flow, task, unmapped
 from prefect.task_runners import ThreadPoolTaskRunner
 
-from mocap_core.fill_report import gap_report
+from mocap_core.batch_report import write_batch_report
+from mocap_core.fill_job import FILE_ERRORS, Chosen, failure_line, fill_file, finished_report, lone_outputs, report_path
 from mocap_core.fillers.registry import build_filler, check_settings, filler_settings
-from mocap_core.io.c3d import C3DError
-from mocap_core.io.files import atomic_write, file_sha256
-from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated, write_filled_c3d_isolated
+from mocap_core.io.files import write_json
+from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
-from mocap_core.io.parquet import write_result_parquet
 from mocap_core.markerset import best_marker_set
 from mocap_core.take import model_mismatch
 from pipelines import tracking
@@ -30,51 +29,56 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
     """Fill one take into ``outbox/relative`` (its place in the inbox's tree) with the model of
     the marker set that best matches the file's physical markers (``models``: {set: [version,
     directory]}); a take that matches no model's set is filled by the model-free fallback on
-    its own markers, and the report says so. Skipped if already filled the same way."""
+    its own markers, and the report says so. Skipped if already filled the same way; an output
+    found without its fill.json is filled again."""
     path, target = Path(source), Path(outbox) / relative
+    outputs = [target, target.with_suffix(".parquet")]
     try:
         loaded = {
             name: (version, _model(d, (Path(d) / "model.json").stat().st_mtime_ns))
             for name, (version, d) in models.items()
         }
-        if _done_by_a_current_model(path, target, loaded, method, settings):
+        if _done_by_a_current_model(path, outputs, loaded, method, settings):
             return {"file": relative, "status": "skipped"}  # decided from fill.json: no C3D read
-        labels = marker_labels_isolated(path)  # a crash costs only this file
-        chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()])
-        take = read_take_isolated(path, chosen) if chosen is not None else None
-        if take is not None and model_mismatch(take, labels) is None:
-            version, model = loaded[chosen.name]
-            filler = build_filler(method, model, settings)
-            note = ""
-        else:
-            version, take = "none", read_take_isolated(path)
-            filler = build_filler(FALLBACK_METHOD)
-            known = ", ".join(sorted(loaded)) or "none"
-            note = f"no model for this take's marker set (models: {known}): filled by {FALLBACK_METHOD}"
-        if _already_done(path, target, _run_key(version, filler.method, filler_settings(filler))):
+        lone = bool(lone_outputs(outputs))
+        chosen, version = _choose(path, loaded, method, settings)
+        if _already_done(path, outputs, chosen.record):
             return {"file": relative, "status": "skipped"}
-        result = filler.fill(take)
-        write_filled_c3d_isolated(path, result.take, target)
-        write_result_parquet(take, result, target.with_suffix(".parquet"))
-        report = gap_report(take, result) | {
-            "model_version": version,
-            "marker_set": take.marker_set.name,
-            "method": filler.method,
-            "settings": filler_settings(filler),
-            "note": note,
-        }
-    except (C3DError, ValueError, OSError) as exc:
-        return {"file": relative, "status": "rejected", "reason": str(exc)}
-    text = json.dumps(report, indent=1)
-    atomic_write(target.with_suffix(".fill.json"), lambda tmp: tmp.write_text(text))  # written last: marks done
+        done = fill_file(path, chosen, outputs)
+    except FILE_ERRORS as exc:
+        return {"file": relative, "status": "rejected", "reason": failure_line(path, exc)}
     return {
         "file": relative,
         "status": "filled",
-        "method": result.method,
+        "method": done.result.method,
         "model_version": version,
-        "filled": result.n_filled,
-        "left": result.n_unfilled,
+        "filled": done.result.n_filled,
+        "left": done.result.n_unfilled,
+    } | ({"repaired": "an output without its fill.json was filled again"} if lone else {})
+
+
+def _choose(path: Path, loaded: dict, method: str, settings: dict) -> tuple[Chosen, str]:
+    """The model of the take's marker set, or the model-free fallback when none fits."""
+    labels = marker_labels_isolated(path)  # a crash costs only this file
+    chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()])
+    take = read_take_isolated(path, chosen) if chosen is not None else None
+    if take is not None and model_mismatch(take, labels) is None:
+        version, model = loaded[chosen.name]
+        filler = build_filler(method, model, settings)
+        note = ""
+    else:
+        version, take = "none", read_take_isolated(path)
+        filler = build_filler(FALLBACK_METHOD)
+        known = ", ".join(sorted(loaded)) or "none"
+        note = f"no model for this take's marker set (models: {known}): filled by {FALLBACK_METHOD}"
+    record = {
+        "model_version": version,
+        "marker_set": take.marker_set.name,
+        "method": filler.method,
+        "settings": filler_settings(filler),
+        "note": note,
     }
+    return Chosen(filler, take, labels, record), version
 
 
 @functools.lru_cache(maxsize=4)
@@ -83,31 +87,21 @@ def _model(model_dir: str, _written_ns: int):
     return load_model(model_dir)
 
 
-def _already_done(source: Path, target: Path, run_key: str) -> bool:
-    data = _previous_report(source, target)
-    return data is not None and _run_key(data.get("model_version"), data.get("method"), data.get("settings")) == run_key
+def _already_done(source: Path, outputs: list[Path], record: dict) -> bool:
+    data = finished_report(source, outputs)
+    key = _run_key(record["model_version"], record["method"], record["settings"])
+    return data is not None and _run_key(data.get("model_version"), data.get("method"), data.get("settings")) == key
 
 
-def _done_by_a_current_model(source: Path, target: Path, loaded: dict, method: str, settings: dict) -> bool:
-    """Filled before by the current model of its set with the same method and settings."""
-    data = _previous_report(source, target)
+def _done_by_a_current_model(source: Path, outputs: list[Path], loaded: dict, method: str, settings: dict) -> bool:
+    """Filled before, every output in place, by the current model of its set with the same
+    method and settings."""
+    data = finished_report(source, outputs)
     if data is None or data.get("marker_set") not in loaded:
         return False
     version, model = loaded[data["marker_set"]]
     key = _run_key(version, method, filler_settings(build_filler(method, model, settings)))
     return _run_key(data.get("model_version"), data.get("method"), data.get("settings")) == key
-
-
-def _previous_report(source: Path, target: Path) -> dict | None:
-    """The fill.json of an earlier fill of this very source file, if any."""
-    report = target.with_suffix(".fill.json")
-    if not report.is_file():
-        return None
-    try:
-        data = json.loads(report.read_text())
-    except json.JSONDecodeError:
-        return None
-    return data if isinstance(data, dict) and data.get("source_sha256") == file_sha256(source) else None
 
 
 def _run_key(version: str | None, method: str | None, settings: dict | None) -> str:
@@ -166,7 +160,8 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         },
         "rejected": rejected,
     }
-    text = json.dumps(summary, indent=1)
-    atomic_write(out / "rejected.json", lambda tmp: tmp.write_text(json.dumps(rejected, indent=1)))
-    atomic_write(out / "batch.json", lambda tmp: tmp.write_text(text))
+    write_json(out / "rejected.json", rejected)
+    write_json(out / "batch.json", summary)
+    done = [report_path(out / r["file"]) for r in records if r["status"] != "rejected"]
+    write_batch_report(out, done, rejected)
     return summary

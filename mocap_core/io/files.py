@@ -1,8 +1,11 @@
-"""File primitives every writer shares: atomic replacement and content hashing."""
+"""File primitives every writer shares: atomic replacement, content hashing and strict JSON."""
 
 from __future__ import annotations
 
 import hashlib
+import json
+import math
+import numbers
 import os
 import tempfile
 from collections.abc import Callable
@@ -41,3 +44,34 @@ def atomic_write(target: str | Path, write: Callable[[Path], object]) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def strict_json(data: object) -> object:
+    """``data`` with every non-finite float (NaN, inf, numpy's too) as None and numpy scalars as
+    Python ones, so that the text is JSON by the standard, which has no NaN."""
+    if type(data).__module__ == "numpy" and hasattr(data, "tolist"):
+        data = data.tolist()  # numpy scalars and arrays as Python values
+    if isinstance(data, dict):
+        return {str(key): strict_json(value) for key, value in data.items()}
+    if isinstance(data, list | tuple):
+        return [strict_json(value) for value in data]
+    if isinstance(data, bool | str) or data is None:
+        return data
+    if isinstance(data, numbers.Integral):
+        return int(data)
+    if isinstance(data, numbers.Real):
+        value = float(data)
+        return value if math.isfinite(value) else None
+    return data
+
+
+def json_text(data: object, indent: int | None = 1) -> str:
+    """Strict JSON text of ``data`` (non-finite numbers become null; anything else that JSON
+    cannot hold raises)."""
+    return json.dumps(strict_json(data), indent=indent, allow_nan=False)
+
+
+def write_json(target: str | Path, data: object, indent: int | None = 1) -> None:
+    """Write ``data`` as strict JSON, atomically."""
+    text = json_text(data, indent)
+    atomic_write(target, lambda tmp: tmp.write_text(text))
