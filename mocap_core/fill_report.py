@@ -26,10 +26,11 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
     estimated standard deviation of the filled ones (when the method gives one); filled
     samples above ``uncertain_std_mm`` are counted as uncertain."""
     gaps = []
+    observed = original.observed  # a property computed from the positions: once, not per gap
     std = result.std_mm
     base = original.first_frame + 1  # frames are the C3D's own numbers, as in every output
     for column, label in enumerate(original.labels):
-        for start, stop in gap_runs(original.observed[:, column]):
+        for start, stop in gap_runs(observed[:, column]):
             filled = result.filled[start:stop, column]
             entry = {
                 "marker": label,
@@ -47,7 +48,7 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
                     entry["std_mm_max"] = round(float(known.max()), 2)
                 entry["uncertain"] = int((known > uncertain_std_mm).sum())
             if entry["left_missing"]:
-                entry["reason"] = _reason(original, result, column, start, stop)
+                entry["reason"] = _reason(original, observed, result, column, start, stop)
             gaps.append(entry)
     return {
         "take": original.name,
@@ -58,7 +59,7 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
         "frame_rate": original.frame_rate,
         "markers": original.n_markers,
         "gaps": len(gaps),
-        "samples_missing": int((~original.observed).sum()),
+        "samples_missing": int((~observed).sum()),
         "samples_filled": result.n_filled,
         "samples_left_missing": result.n_unfilled,
         "uncertain_std_mm": uncertain_std_mm,
@@ -84,12 +85,12 @@ def _largest(std: np.ndarray | None, filled: np.ndarray) -> float | None:
     return round(float(values.max()), 2) if values.size else None
 
 
-def _reason(original: Take, result: FillResult, column: int, start: int, stop: int) -> str:
+def _reason(original: Take, observed: np.ndarray, result: FillResult, column: int, start: int, stop: int) -> str:
     if original.labels[column] in original.absent_markers:
         return LEFT_MISSING_REASONS["absent"]
-    if not original.observed[:, column].any():
+    if not observed[:, column].any():
         return LEFT_MISSING_REASONS["never_seen"]
-    few = original.observed[start:stop].sum(axis=1) < 4
+    few = observed[start:stop].sum(axis=1) < 4
     if few.any():
         return LEFT_MISSING_REASONS["few_markers"]
     if result.std_mm is not None:

@@ -152,15 +152,17 @@ def draw_gap_picture(
 
     n_rows = len(columns)
     font = 7 if n_rows <= 80 else max(3, 7 * 80 / n_rows)
-    height = min(2.2 + 0.14 * n_rows * font / 7, 40)
+    height = min(2.9 + 0.14 * n_rows * font / 7, 40)
     fig = Figure(figsize=(13, height), dpi=100)
-    ax = fig.add_axes((0.11, 1.6 / height, 0.78, 1 - 2.4 / height))
+    ax = fig.add_axes((0.11, 1.6 / height, 0.78, 1 - 2.9 / height))
     base = take.first_frame + 1
     last = base + take.n_frames
     edges = np.append(starts, take.n_frames) + base - 0.5
     ax.imshow(rgba, aspect="auto", interpolation="nearest", extent=(edges[0], edges[-1], n_rows, 0))
     names = [take.labels[c] + (" (never seen)" if never_seen[c] else "") for c in columns]
-    ax.set_yticks(np.arange(n_rows) + 0.5, names, fontsize=font)
+    ax.set_yticks([])
+    for row, name in enumerate(names):  # plain texts: a tick each would cost several artists
+        ax.text(-0.004, 1 - (row + 0.5) / n_rows, name, transform=ax.transAxes, ha="right", va="center", fontsize=font)
     ax.set_xlabel("frame")
     rate = take.frame_rate
     top = ax.secondary_xaxis("top", functions=(lambda f: (f - base) / rate, lambda s: s * rate + base))
@@ -175,7 +177,7 @@ def draw_gap_picture(
         if row < n_rows:
             ax.axhline(row, color="white", linewidth=1.5)
     ax.set_xlim(base - 0.5, last - 0.5)
-    ax.set_title(_title(take, result, report, never_seen), fontsize=9, pad=30)
+    fig.suptitle(_title(take, result, report, never_seen), y=1 - 0.1 / height, va="top", fontsize=9)
 
     shown = set(np.unique(codes).tolist())
     handles = [Patch(color=_COLOURS[k], label=_LABELS[k]) for k in sorted(shown - {FILLED}) if k in _LABELS]
