@@ -46,7 +46,7 @@ def failure_line(path: str | Path, exc: BaseException) -> str:
     """One line that names the file and says what went wrong with it."""
     if isinstance(exc, MemoryError):
         detail = str(exc).splitlines()[0] if str(exc) else "MemoryError"
-        return f"{path}: out of memory while filling this file ({detail})"
+        return f"{path}: out of memory, the file is too large to fill here ({detail})"
     text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     return text if str(path) in text else f"{path}: {text}"
 

@@ -129,6 +129,8 @@ def draw_gap_picture(
     from matplotlib.patches import Patch
 
     target = Path(target)
+    if take.n_frames == 0 or take.n_markers == 0:
+        raise ValueError(f"{take.name}: no frames or no markers to draw")
     states = sample_states(take, result, report)
     std = result.std_mm if result is not None else None
     binned, binned_std, starts = _binned(states, std, min(MAX_COLUMNS, max(take.n_frames, 1)))

@@ -201,8 +201,12 @@ def test_bulk_fill_rejects_bad_files_and_skips_done(home, flows, trained, tmp_pa
     assert {p.name for p in outbox.iterdir()} >= {"good.c3d", "good.parquet", "good.fill.json", "rejected.json"}
     report = json.loads((outbox / "good.fill.json").read_text())
     assert report["model_version"] == summary["models"]["cmu41"] and report["marker_set"] == "cmu41"
+    from tests.test_batch_report import check_report_against_outputs
+
+    check_report_against_outputs(outbox, {"good.fill.json"}, {"broken.c3d"})
     again = flows.fill_flow(str(inbox), str(outbox))
     assert again["skipped_done"] == 1 and again["filled"] == 0
+    check_report_against_outputs(outbox, {"good.fill.json"}, {"broken.c3d"})  # a skipped take keeps its row
     assert {p.name: p.read_bytes() for p in inbox.iterdir()} == before
 
 
@@ -283,18 +287,25 @@ def test_a_killed_bulk_fill_leaves_no_partial_output_and_a_rerun_completes(home,
         time.sleep(0.05)
     os.killpg(job.pid, signal.SIGKILL)
     job.wait()
-    done_before = {p.stem.removesuffix(".fill") for p in outbox.glob("*.fill.json")}
-    assert 0 < len(done_before) < 12, "the job must be killed mid-batch"
     from mocap_core import read_take
+    from mocap_core.fill_job import finished_report
 
+    # a kill between the renames leaves a fill.json without its outputs: not done
+    done_before = {
+        p.stem.removesuffix(".fill")
+        for p in outbox.glob("*.fill.json")
+        if finished_report(inbox / p.name.replace(".fill.json", ".c3d"), [p.with_suffix("").with_suffix(".c3d")])
+    }
+    assert 0 < len(done_before) < 12, "the job must be killed mid-batch"
     for path in outbox.glob("*.c3d"):
         if not path.name.startswith("."):
-            read_take(path)  # whatever is visible is complete
+            read_take(path)  # whatever is visible is complete, with its fill.json
+            assert path.with_suffix(".fill.json").is_file()
     summary = flows.fill_flow(str(inbox), str(outbox), str(model))
     assert summary["skipped_done"] == len(done_before)
     assert summary["filled"] + summary["skipped_done"] == 12
     assert not list(outbox.glob(".*.part*"))
-    assert len(list(outbox.glob("*.fill.json"))) == 12
+    assert len(list(outbox.glob("*.fill.json"))) == 12 and len(list(outbox.glob("*.gaps.png"))) == 12
 
 
 def test_bulk_fill_runs_on_an_existing_dask_cluster(home, flows, tmp_path):
