@@ -78,12 +78,15 @@ class FileFilled:
         return picture_path(self.outputs[0])
 
 
-def read_for_model(path: Path, marker_set: MarkerSet | None, need_labels: bool) -> tuple[Take, list[str]]:
-    """The take in ``marker_set`` (None: all the file's marker points) and the file's physical
-    marker labels, both read in a child; a take of another set than a model's is refused."""
+def read_for_model(
+    path: Path, marker_set: MarkerSet | None, need_labels: bool, model_set: bool
+) -> tuple[Take, list[str]]:
+    """The take in ``marker_set`` (None: all the file's marker points) and, when needed, the
+    file's physical marker labels, both read in a child. A take of another set than a model's
+    (``model_set``: ``marker_set`` is the model's) is refused."""
     take = read_take_isolated(path, marker_set)
-    labels = marker_labels_isolated(path) if need_labels or marker_set is not None else []
-    if marker_set is not None and (reason := model_mismatch(take, labels)):
+    labels = marker_labels_isolated(path) if need_labels or model_set else []
+    if model_set and (reason := model_mismatch(take, labels)):
         raise C3DError(f"{path}: {reason}")
     return take, labels
 

@@ -161,7 +161,8 @@ def draw_gap_picture(
     last = base + take.n_frames
     edges = np.append(starts, take.n_frames) + base - 0.5
     ax.imshow(rgba, aspect="auto", interpolation="nearest", extent=(edges[0], edges[-1], n_rows, 0))
-    names = [take.labels[c] + (" (never seen)" if never_seen[c] else "") for c in columns]
+    absent = set(take.absent_markers)
+    names = [_row_name(take.labels[c], take.labels[c] in absent, never_seen[c]) for c in columns]
     ax.set_yticks([])
     for row, name in enumerate(names):  # plain texts: a tick each would cost several artists
         ax.text(-0.004, 1 - (row + 0.5) / n_rows, name, transform=ax.transAxes, ha="right", va="center", fontsize=font)
@@ -199,6 +200,12 @@ def draw_gap_picture(
     return target
 
 
+def _row_name(label: str, absent: bool, never_seen: bool) -> str:
+    if absent:
+        return f"{label} (not in the file)"
+    return f"{label} (never seen)" if never_seen else label
+
+
 def _title(take: Take, result: FillResult | None, report: dict | None, never_seen: np.ndarray) -> str:
     seconds = take.n_frames / take.frame_rate if take.frame_rate else 0.0
     missing = int((~take.observed).sum())
@@ -208,6 +215,8 @@ def _title(take: Take, result: FillResult | None, report: dict | None, never_see
         f"{take.name}: {take.n_frames:,} frames ({seconds:.1f} s at {take.frame_rate:g} Hz), {take.n_markers} markers"
         f" ({int(never_seen.sum())} never seen), {n_gaps:,} gaps, {missing:,} samples missing"
     )
+    if take.ignored_points:
+        head += f"; {len(take.ignored_points)} other points of the file not drawn"
     if result is None:
         return head
     line = f"filled {result.n_filled:,} ({result.method}), left missing {result.n_unfilled:,}"

@@ -98,7 +98,7 @@ def cmd_fill(args: argparse.Namespace) -> int:
                     raise C3DError(f"{path}: its output {target} is already taken by {claimed[target]}; skipped")
                 claimed[target] = path
                 chosen_set = marker_set or _marker_set_option(args.marker_set, path)
-                take, labels = read_for_model(path, chosen_set, need_labels=args.format == "trc")
+                take, labels = read_for_model(path, chosen_set, args.format == "trc", model_set=marker_set is not None)
                 done = fill_file(path, Chosen(filler, take, labels, run_record), [target])
             except FILE_ERRORS as exc:
                 failures.append({"file": str(path), "reason": failure_line(path, exc)})
