@@ -183,3 +183,12 @@ def test_out_pointing_at_an_input_file_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"mocap-fill: error: --out {source}: is a file (one of the inputs)") and "\n" not in err
     assert source.read_bytes() == before
+
+
+def test_json_text_writes_null_for_what_json_cannot_hold():
+    from mocap_core.io.files import json_text
+
+    data = {"mean": np.float64("nan"), "values": [np.inf, -np.inf, 1.5, np.int64(3), np.bool_(True)]}
+    assert _strict_json(json_text(data)) == {"mean": None, "values": [None, None, 1.5, 3, True]}
+    with pytest.raises(TypeError):
+        json_text({"path": Path("x")})  # anything else JSON cannot hold is an error, not a string
