@@ -154,9 +154,9 @@ def draw_gap_picture(
 
     n_rows = len(columns)
     font = 7 if n_rows <= 80 else max(3, 7 * 80 / n_rows)
-    height = min(2.9 + 0.14 * n_rows * font / 7, 40)
+    height = min(2.6 + 0.14 * n_rows * font / 7, 40)
     fig = Figure(figsize=(13, height), dpi=100)
-    ax = fig.add_axes((0.11, 1.6 / height, 0.78, 1 - 2.9 / height))
+    ax = fig.add_axes((0.11, 1.6 / height, 0.78, 1 - 2.6 / height))
     base = take.first_frame + 1
     last = base + take.n_frames
     edges = np.append(starts, take.n_frames) + base - 0.5
