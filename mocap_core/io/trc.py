@@ -2,7 +2,9 @@
 
 Coordinates are written in the C3D's own laboratory axes and units (for the CMU data: z up,
 millimetres); no axis swap is applied, so rotate in OpenSim if your model expects y up.
-Samples that are still missing are written as empty fields, as OpenSim expects.
+Every row has every column: a sample that is still missing is written as ``nan`` in each of
+its three coordinates, as OpenSim's own TRC writer does (its reader counts the fields of each
+row and refuses a row that ends in empty ones).
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import numpy as np
 
 from mocap_core.io.files import atomic_write
 from mocap_core.take import Take
+
+MISSING = "nan"  # what OpenSim's TRCFileAdapter writes for a missing coordinate, and reads back
 
 
 def trc_labels(labels: tuple[str, ...] | list[str]) -> list[str]:
@@ -40,14 +44,14 @@ def trc_text(take: Take, file_name: str) -> str:
         f"PathFileType\t4\t(X/Y/Z)\t{file_name}",
         "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
         f"{rate}\t{rate}\t{n}\t{m}\tmm\t{rate}\t{take.first_frame + 1}\t{n}",
-        "Frame#\tTime\t" + "\t".join(f"{label}\t\t" for label in trc_labels(take.labels)).rstrip("\t"),
+        "Frame#\tTime\t" + "\t".join(f"{label}\t\t" for label in trc_labels(take.labels)),  # 2 + 3 m fields
         "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, m + 1)),
         "",
     ]
-    values = take.positions.reshape(n, 3 * m)
-    for frame, number, time_s in zip(range(n), take.frame_numbers, take.times_s, strict=True):
-        fields = ["" if np.isnan(v) else f"{v:.5f}" for v in values[frame]]
-        lines.append(f"{number}\t{time_s:.6f}\t" + "\t".join(fields))
+    values = np.char.mod("%.5f", take.positions.reshape(n, 3 * m))
+    values[np.isnan(take.positions.reshape(n, 3 * m))] = MISSING
+    for row, number, time_s in zip(values, take.frame_numbers, take.times_s, strict=True):
+        lines.append(f"{number}\t{time_s:.6f}\t" + "\t".join(row))
     return "\n".join(lines) + "\n"
 
 
