@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 CMU41_LABELS: tuple[str, ...] = tuple(
@@ -96,9 +96,11 @@ def infer_marker_set(label_lists: Iterable[Sequence[str]], name: str = "inferred
     return MarkerSet(name, tuple(ordered))
 
 
-# A take goes to the model whose set best matches the file's physical markers, if any set
-# matches at least this well (shared markers / markers in either).
+# A file's markers fit a set when they match it at least this well (shared markers / markers in
+# either), or when the file holds at least NEARLY_ALL_MARKERS of the set's markers whatever else
+# it carries (a CMU take with the 41 markers and the points of a bone model, LFEM1..LFEM16, PEL0).
 MIN_SET_MATCH = 0.5
+NEARLY_ALL_MARKERS = 0.9
 
 
 def set_match(labels: Iterable[str], marker_set: MarkerSet) -> float:
@@ -108,9 +110,30 @@ def set_match(labels: Iterable[str], marker_set: MarkerSet) -> float:
     return len(mine & theirs) / len(mine | theirs) if mine | theirs else 0.0
 
 
-def best_marker_set(labels: Iterable[str], candidates: Iterable[MarkerSet]) -> MarkerSet | None:
-    """The candidate that matches ``labels`` best, or None if none reaches MIN_SET_MATCH."""
+def set_coverage(labels: Iterable[str], marker_set: MarkerSet) -> float:
+    """Share of the set's markers that the file has (whatever else it has)."""
+    return len(set(labels) & set(marker_set.labels)) / len(marker_set)
+
+
+def fits_set(labels: Iterable[str], marker_set: MarkerSet) -> bool:
+    """Whether a model of ``marker_set`` may fill a file with these marker labels."""
+    labels = set(labels)
+    return set_match(labels, marker_set) >= MIN_SET_MATCH or set_coverage(labels, marker_set) >= NEARLY_ALL_MARKERS
+
+
+def best_marker_set(
+    labels: Iterable[str], candidates: Iterable[MarkerSet], gaps: Mapping[str, int] | None = None
+) -> MarkerSet | None:
+    """The candidate set whose model should fill a file with these marker labels, or None if
+    none fits (``fits_set``). ``gaps`` (label -> the file's missing samples of that marker) routes
+    on what would be filled: the set that holds most of the file's missing samples wins, then the
+    best match. A Plug-in-Gait take with gaps in LASI, RASI, LTIB, RTIB and RBAK goes to pig59
+    even where it shares more labels with cmu41, which has none of those markers."""
     labels = list(labels)
-    scored = [(set_match(labels, c), c) for c in candidates]
-    scored = [(score, c) for score, c in scored if score >= MIN_SET_MATCH]
-    return max(scored, key=lambda item: item[0])[1] if scored else None
+    gaps = gaps or {}
+    scored = [
+        (sum(n for label, n in gaps.items() if label in c.labels), set_match(labels, c), c)
+        for c in candidates
+        if fits_set(labels, c)
+    ]
+    return max(scored, key=lambda item: item[:2])[2] if scored else None

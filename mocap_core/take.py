@@ -114,16 +114,19 @@ def gap_runs(observed_column: np.ndarray) -> list[tuple[int, int]]:
 def model_mismatch(take: Take, file_labels: list[str]) -> str | None:
     """Why a model of ``take.marker_set`` should not fill this take, or None. The one rule of
     the CLI (which refuses) and the bulk flow (which falls back): the file's physical markers
-    must match the set (``set_match`` at least MIN_SET_MATCH) and at least half of the set's
-    markers must be seen somewhere in the take."""
-    from mocap_core.markerset import MIN_SET_MATCH, set_match
+    must fit the set (``fits_set``: they match it, or hold nearly all of its markers, the other
+    points being kept untouched and listed as ignored) and at least half of the set's markers
+    must be seen somewhere in the take."""
+    from mocap_core.markerset import NEARLY_ALL_MARKERS, fits_set, set_coverage, set_match
 
-    match = set_match(file_labels, take.marker_set)
-    if match < MIN_SET_MATCH:
+    if not fits_set(file_labels, take.marker_set):
         unknown = len(set(file_labels) - set(take.labels))
         return (
-            f"its markers are another set than the model's {take.marker_set.name!r} ({match:.0%} shared; "
-            f"{len(take.absent_markers)} of the model's markers absent, {unknown} the model does not know)"
+            f"its markers are another set than the model's {take.marker_set.name!r} "
+            f"({set_match(file_labels, take.marker_set):.0%} shared, "
+            f"{set_coverage(file_labels, take.marker_set):.0%} of the model's markers, "
+            f"{NEARLY_ALL_MARKERS:.0%} needed; {len(take.absent_markers)} of the model's markers absent, "
+            f"{unknown} the model does not know)"
         )
     if take.seen_marker_share < MIN_SEEN_MARKER_SHARE:
         unseen = [label for label, seen in zip(take.labels, take.observed.any(axis=0), strict=True) if not seen]

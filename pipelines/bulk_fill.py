@@ -19,6 +19,7 @@ from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
 from mocap_core.io.parquet import write_result_parquet
 from mocap_core.markerset import best_marker_set
+from mocap_core.routing import gaps_left_open, missing_samples
 from mocap_core.take import model_mismatch
 from pipelines import tracking
 
@@ -40,16 +41,17 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
         if _done_by_a_current_model(path, target, loaded, method, settings):
             return {"file": relative, "status": "skipped"}  # decided from fill.json: no C3D read
         labels = marker_labels_isolated(path)  # a crash costs only this file
-        chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()])
+        own = read_take_isolated(path)  # the file's own markers: where its gaps are routes the take
+        chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()], missing_samples(own))
+        known = ", ".join(sorted(loaded)) or "none"
         take = read_take_isolated(path, chosen) if chosen is not None else None
         if take is not None and model_mismatch(take, labels) is None:
             version, model = loaded[chosen.name]
             filler = build_filler(method, model, settings)
             note = ""
         else:
-            version, take = "none", read_take_isolated(path)
+            version, take = "none", own
             filler = build_filler(FALLBACK_METHOD)
-            known = ", ".join(sorted(loaded)) or "none"
             note = f"no model for this take's marker set (models: {known}): filled by {FALLBACK_METHOD}"
         if _already_done(path, target, _run_key(version, filler.method, filler_settings(filler))):
             return {"file": relative, "status": "skipped"}
@@ -62,6 +64,7 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
             "method": filler.method,
             "settings": filler_settings(filler),
             "note": note,
+            "left_open": gaps_left_open(own, result, known),  # every gap of the file not filled, and why
         }
     except (C3DError, ValueError, OSError) as exc:
         return {"file": relative, "status": "rejected", "reason": str(exc)}
@@ -72,8 +75,10 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
         "status": "filled",
         "method": result.method,
         "model_version": version,
+        "marker_set": take.marker_set.name,
         "filled": result.n_filled,
         "left": result.n_unfilled,
+        "left_open": report["left_open"],
     }
 
 
@@ -133,14 +138,18 @@ def fill_flow(
 
 
 def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, settings: dict) -> dict:
+    if not Path(inbox).is_dir():
+        raise ValueError(f"{inbox}: the inbox is not a folder")
     if model_dir is None:
         models = {name: [version, str(path)] for name, (version, path) in tracking.champions().items()}
         if not models:
             raise ValueError("no champion model in the registry: train one first or pass --model")
+        model_names = {name: f"{tracking.registered_name(name)} version {v}" for name, (v, _) in models.items()}
     else:
         model_path = Path(model_dir)
         meta = json.loads((model_path / "model.json").read_text())
         models = {meta["marker_set"]["name"]: ["dir:" + meta["files"]["arrays.npz"][:16], str(model_path)]}
+        model_names = {name: f"{model_path} ({name}, {v})" for name, (v, _) in models.items()}
     out = Path(outbox)
     out.mkdir(parents=True, exist_ok=True)
     sources = sorted(p for p in Path(inbox).rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
@@ -161,12 +170,27 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         "inputs": len(sources),
         "skipped_done": sum(r["status"] == "skipped" for r in records),
         "filled": sum(r["status"] == "filled" for r in records),
-        "filled_by_model": {
-            v: sum(r.get("model_version") == v for r in records) for v in {r.get("model_version") for r in records} if v
-        },
+        "filled_by_model": _count_by_model(records, model_names),
+        "left_open": {r["file"]: r["left_open"] for r in records if r.get("left_open")},
         "rejected": rejected,
     }
     text = json.dumps(summary, indent=1)
     atomic_write(out / "rejected.json", lambda tmp: tmp.write_text(json.dumps(rejected, indent=1)))
     atomic_write(out / "batch.json", lambda tmp: tmp.write_text(text))
     return summary
+
+
+def _count_by_model(records: list[dict], model_names: dict[str, str]) -> dict[str, int]:
+    """Takes filled per model, each named as registered (``mocap-fill-pig59 version 1``) or by its
+    directory; takes no model's set fits are counted under the fallback method."""
+    counts: dict[str, int] = {}
+    for record in records:
+        if record["status"] != "filled":
+            continue
+        if record.get("model_version") == "none":
+            name = f"none ({FALLBACK_METHOD} on the file's own markers)"
+        else:
+            marker_set = record.get("marker_set")
+            name = model_names.get(marker_set, f"{marker_set} {record.get('model_version')}")
+        counts[name] = counts.get(name, 0) + 1
+    return counts

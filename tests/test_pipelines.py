@@ -371,6 +371,11 @@ def test_each_marker_set_has_its_champion_and_takes_go_to_their_own(home, flows,
     shutil.copy(SHARED / "c3d_zoo" / "ktk_walkingOptiTrack.c3d", inbox / "other.c3d")
     batch = flows.fill_flow(str(inbox), str(outbox))
     assert set(batch["models"]) >= {"cmu41", "pig59"} and batch["filled"] == 3, batch
+    assert batch["filled_by_model"] == {
+        f"mocap-fill-cmu41 version {batch['models']['cmu41']}": 1,
+        f"mocap-fill-pig59 version {batch['models']['pig59']}": 1,
+        "none (trial-pca on the file's own markers)": 1,
+    }
     reports = {name: json.loads((outbox / f"{name}.fill.json").read_text()) for name in ("cmu", "gait", "other")}
     assert reports["cmu"]["marker_set"] == "cmu41" and reports["cmu"]["model_version"] == batch["models"]["cmu41"]
     assert reports["gait"]["marker_set"] == "pig59" and reports["gait"]["model_version"] == batch["models"]["pig59"]
