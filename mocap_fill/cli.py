@@ -22,7 +22,8 @@ from mocap_core.io.trc import write_trc
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
 from mocap_core.take import Take, gap_runs, model_mismatch
-from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
+from mocap_fill.inputs import check_fits, expand_inputs, inputs_with_outputs, resolve_marker_set
+from mocap_fill.progress import progress, say, set_verbosity
 
 
 def training_params(items: list[str], seed: int | None) -> dict:
@@ -52,14 +53,22 @@ def cmd_train(args: argparse.Namespace) -> int:
     params = training_params(args.param, args.seed)  # bad settings fail before any file is read
     files = expand_inputs(args.inputs)
     marker_set = resolve_marker_set(args.marker_set, files)
-    takes = [read_take_isolated(f, marker_set) for f in files]
+    estimator = LiuMcMillanFiller(**params)
+    takes, segments = [], []
     t0 = time.perf_counter()
-    model = LiuMcMillanFiller(**params).fit(takes)
+    with progress("train", len(files), "takes") as step:
+        for done, path in enumerate(files, 1):
+            check_fits(path, marker_set)  # a file of another set stops the training at once
+            takes.append(read_take_isolated(path, marker_set))
+            segments.append(estimator.segment_take(takes[-1]))
+            step(done, len(files), path.name)
+    say(f"train: {marker_set.name} model from {len(takes)} takes: clusters, local models and forest")
+    model = estimator.fit(takes, segments=segments)
     seconds = time.perf_counter() - t0
     save_model(model, args.out)
     print(
-        f"trained on {len(takes)} takes ({model.n_training_frames_} complete frames) in {seconds:.1f} s: "
-        f"{model.n_segments_} segments, {model.n_local_models_} local models; saved to {args.out}"
+        f"trained a {marker_set.name} model on {len(takes)} takes ({model.n_training_frames_} complete frames) in "
+        f"{seconds:.1f} s: {model.n_segments_} segments, {model.n_local_models_} local models; saved to {args.out}"
     )
     return 0
 
@@ -168,18 +177,33 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from mocap_core.evaluation.runner import run_evaluation
+    from mocap_core.evaluation.scoring import SCENARIO_GROUPS
 
     report = Path(args.report)
-    results = run_evaluation(
-        expand_inputs(args.inputs),
-        args.model,
-        [m.strip() for m in args.methods.split(",") if m.strip()],
-        parse_int_list(args.missing),
-        parse_int_list(args.seeds),
-        report,
-        settings=_per_method(args.set),
-    )
-    rows = results["scenarios"]["protocol"]
+    groups = [g.strip() for g in args.scenarios.split(",") if g.strip()] if args.scenarios != "all" else None
+    unknown = [g for g in groups or [] if g not in SCENARIO_GROUPS]
+    if unknown or groups == []:
+        raise ValueError(f"--scenarios {args.scenarios}: use all or some of {','.join(SCENARIO_GROUPS)}")
+    with progress("evaluate", 1, "fills") as step:
+        results = run_evaluation(
+            expand_inputs(args.inputs),
+            args.model,
+            [m.strip() for m in args.methods.split(",") if m.strip()],
+            parse_int_list(args.missing),
+            parse_int_list(args.seeds),
+            report,
+            settings=_per_method(args.set),
+            groups=groups,
+            step=step,
+        )
+    for take in results.get("in_sample_takes", []):
+        print(
+            f"mocap-fill: warning: {take['name']} was one of the model's training files (sha256 "
+            f"{take['sha256'][:16]}...): its scores are in-sample",
+            file=sys.stderr,
+        )
+    group = "protocol" if "protocol" in results["scenarios"] else next(iter(results["scenarios"]))
+    rows = results["scenarios"][group]
     print("RMSE mm per missing marker | " + " | ".join(rows))
     for method in results["methods"]:
         print(f"{method:<26} | " + " | ".join(f"{rows[n][method]['rmse_mm']:.1f}" for n in rows))
@@ -207,15 +231,43 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Every option's help ends with its default, where it has one."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if (
+            action.option_strings
+            and "%(default)" not in text
+            and action.default not in (None, False, [], "==SUPPRESS==")
+        ):
+            text += " (default: %(default)s)"
+        return text
+
+
+class Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mocap-fill", description="Fill missing markers in motion-capture takes.")
+    parser = Parser(prog="mocap-fill", description="Fill missing markers in motion-capture takes.")
     parser.add_argument("--debug", action="store_true", help="show the full traceback on errors")
-    sub = parser.add_subparsers(dest="command", required=True)
+    loudness = parser.add_mutually_exclusive_group()
+    loudness.add_argument("--quiet", "-q", action="store_true", help="no progress bars or progress lines")
+    loudness.add_argument("--verbose", "-v", action="store_true", help="also Prefect's and MLflow's own messages")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     train = sub.add_parser("train", help="learn a Liu & McMillan model from C3D takes")
     train.add_argument("inputs", nargs="+", metavar="FILES_OR_DIRS")
     train.add_argument("--out", required=True, metavar="MODEL_DIR")
-    train.add_argument("--marker-set", default="cmu41", help="cmu41, infer, or a JSON file {name, labels}")
+    train.add_argument(
+        "--marker-set",
+        default="auto",
+        help="auto (the built-in set the files fit: cmu41 or pig59), cmu41, pig59, infer (the labels every "
+        "file has) or a JSON file {name, labels}",
+    )
     train.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     train.add_argument("--param", action="append", default=[], metavar="KEY=VALUE", help="a hyper-parameter")
     train.set_defaults(func=cmd_train)
@@ -264,6 +316,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seeds", default="0,1,2")
     evaluate.add_argument("--report", required=True, metavar="REPORT_DIR")
     evaluate.add_argument("--set", action="append", default=[], metavar="METHOD.KEY=VALUE", help="a fill-time setting")
+    evaluate.add_argument(
+        "--scenarios",
+        default="all",
+        help="all, or some of protocol,S1,S2,long,single,short (comma-separated): the gap scenarios to run",
+    )
     evaluate.set_defaults(func=cmd_evaluate)
 
     try:
@@ -283,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    set_verbosity(args.quiet, args.verbose)
     try:
         return int(args.func(args))
     except KeyboardInterrupt:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from mocap_core import CMU41, LiuMcMillanFiller
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.registry import METHODS, build_filler
@@ -15,6 +17,7 @@ SAMPLES = Path(__file__).resolve().parent / "samples"
 TRAIN_FILES = ("02_05.c3d", "85_02.c3d")
 TEST_FILE = "cmu_dribble_shoot_basketball.c3d"
 MISSING = (5, 10)
+OURS = "adaptive"
 
 
 def run_demo(workdir: Path, seed: int = 0) -> dict[str, dict[int, float]]:
@@ -31,15 +34,25 @@ def run_demo(workdir: Path, seed: int = 0) -> dict[str, dict[int, float]]:
     methods = {name: build_filler(name, model) for name in METHODS}
     table: dict[str, dict[int, float]] = {name: {} for name in methods}
     filled_share: dict[str, dict[int, float]] = {name: {} for name in methods}
+    on_common: dict[str, dict[int, tuple[float, float, float]]] = {name: {} for name in methods if name != OURS}
     for n in MISSING:
         removed = window_gaps(truth.n_frames, truth.n_markers, n, round(truth.frame_rate), seed) & truth.observed
         gapped = truth.with_missing(removed)
+        estimates = {}
         for name, method in methods.items():
             result = method.fill(gapped)
+            estimates[name] = result.take.positions
             table[name][n] = rmse_per_marker(truth.positions, result.take.positions, removed)
             filled_share[name][n] = float(result.filled[removed].mean())
-            if name == "adaptive" and n == MISSING[-1]:
+            if name == OURS and n == MISSING[-1]:
                 write_filled_c3d(SAMPLES / TEST_FILE, result.take, workdir / f"filled_{TEST_FILE}")
+        for name in on_common:
+            both = removed & ~np.isnan(estimates[name][..., 0]) & ~np.isnan(estimates[OURS][..., 0])
+            on_common[name][n] = (
+                rmse_per_marker(truth.positions, estimates[name], both),
+                rmse_per_marker(truth.positions, estimates[OURS], both),
+                float(both.sum() / removed.sum()),
+            )
     print(f"\nRMSE in mm per missing marker on {TEST_FILE} (held out of training),")
     print("N markers missing, a new random set every second; each method is scored on the samples")
     print("it filled (in brackets where it left some missing, e.g. a marker hidden for the whole take):")
@@ -48,6 +61,11 @@ def run_demo(workdir: Path, seed: int = 0) -> dict[str, dict[int, float]]:
         share = filled_share[name]
         cells = [f"{row[n]:.1f}" + (f" ({share[n]:.0%})" if share[n] < 0.9995 else "") for n in MISSING]
         print(f"{name:<12}" + "".join(f"{cell:>16}" for cell in cells))
+    print(f"\nThe same on the samples both the method and {OURS} filled (share of the missing samples):")
+    print(f"{'method':<12}" + "".join(f"{'N=' + str(n) + ' method / ' + OURS:>30}" for n in MISSING))
+    for name, row in on_common.items():
+        cells = [f"{row[n][0]:.1f} / {row[n][1]:.1f} ({row[n][2]:.0%})" for n in MISSING]
+        print(f"{name:<12}" + "".join(f"{cell:>30}" for cell in cells))
     print(f"\nmodel: {workdir / 'model'}   filled take (N={MISSING[-1]}): {workdir / ('filled_' + TEST_FILE)}")
     return table
 

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from prefect import flow, task, unmapped
+from prefect.futures import as_completed
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from mocap_core.fill_report import gap_report
@@ -21,6 +22,7 @@ from mocap_core.io.parquet import write_result_parquet
 from mocap_core.markerset import best_marker_set
 from mocap_core.routing import gaps_left_open, missing_samples
 from mocap_core.take import model_mismatch
+from mocap_fill.progress import progress
 from pipelines import tracking
 
 FALLBACK_METHOD = "trial-pca"  # for takes of a marker set no model knows: needs no training
@@ -161,6 +163,9 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         method=unmapped(method),
         settings=unmapped(settings),
     )
+    with progress("fill", len(sources), "takes") as step:
+        for done, future in enumerate(as_completed(futures), 1):
+            step(done, len(sources), future.result()["file"])
     records = [f.result() for f in futures]
     rejected = [r for r in records if r["status"] == "rejected"]
     summary = {

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -26,8 +27,47 @@ def _store(args) -> str:
     return args.store or str(settings.home() / "store")
 
 
+def settle_prefect_events() -> None:
+    """Send the run's last events to Prefect's server while it still runs. Without this the
+    events worker is drained at interpreter exit, when the temporary server is being stopped:
+    its task-run recorder is cancelled in the middle of writing them and logs ERROR tracebacks
+    ('Error flushing 1 events', CancelledError) although the run succeeded."""
+    from prefect.events.worker import EventsWorker
+
+    EventsWorker.drain_all(timeout=60, at_exit=False)
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Refuse bad arguments in one line before Prefect starts (its temporary server alone takes
+    seconds to a minute): manifests that do not read, an inbox or model that is not there,
+    settings the method does not have."""
+    from mocap_core.fillers.liu2006 import LiuMcMillanFiller
+    from mocap_core.fillers.parameters import coerce_params
+    from mocap_core.fillers.registry import check_settings
+    from pipelines.manifest import read_manifest
+
+    for manifest in getattr(args, "manifests", None) or []:
+        read_manifest(manifest)
+    if getattr(args, "param", None):
+        coerce_params("liu2006 training", LiuMcMillanFiller().get_params(), parse_assignments(args.param))
+    for name in ("missing", "seeds"):
+        if getattr(args, name, None) is not None:
+            parse_int_list(getattr(args, name))
+    if args.step == "train" and args.set:
+        check_settings("adaptive", parse_assignments(args.set, "--set"))
+    if args.step in ("fill", "retrain") and not Path(args.inbox).is_dir():
+        raise ValueError(f"{args.inbox}: the inbox is not a folder")
+    if args.step == "fill":
+        check_settings(args.method, parse_assignments(args.set, "--set"))
+        if args.model and not (Path(args.model) / "model.json").is_file():
+            raise ValueError(f"{args.model}: not a model folder (no model.json)")
+
+
 def run_pipeline(args: argparse.Namespace) -> int:
+    check_arguments(args)
     settings.configure(args.home)
+    # the temporary server records each task-run event as it arrives, so none is pending when it stops
+    os.environ.setdefault("PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE", "1")
     flows = _flows()
     params = parse_assignments(getattr(args, "param", None) or [])
     if args.step == "ingest":
@@ -54,6 +94,7 @@ def run_pipeline(args: argparse.Namespace) -> int:
         )
     else:
         result = flows.retrain_flow(args.inbox, args.manifests, _store(args), params=params)
+    settle_prefect_events()
     print(json.dumps(result, indent=1, default=str))
     if isinstance(result, list) and any(r.get("status") == "rejected" for r in result):
         return 1
@@ -119,12 +160,31 @@ def run_schedule(args: argparse.Namespace) -> int:
         _wait_for(os.environ["PREFECT_API_URL"], 180)
     from prefect import serve
 
+    served = deployments(args)
+    print(schedule_hint(os.environ["PREFECT_API_URL"], [d.full_name for d in served], server is not None))
     try:
-        serve(*deployments(args))
+        serve(*served, print_starting_message=False)
     finally:
         if server is not None:
             server.terminate()
+            server.wait(timeout=30)
     return 0
+
+
+def schedule_hint(api_url: str, names: list[str], own_server: bool) -> str:
+    """What to tell a user who starts the schedule: the UI, a run command that reaches this
+    server (a plain ``prefect deployment run`` would start a temporary server of its own and
+    time out), and how to stop."""
+    ui = api_url.removesuffix("/api")
+    lines = [f"serving {len(names)} deployments on the Prefect server at {ui} (UI: {ui})"]
+    lines += ["run one now from another shell:"]
+    lines += [f"  PREFECT_API_URL={api_url} prefect deployment run '{name}'" for name in names]
+    lines.append(
+        "stop with Ctrl+C"
+        + (" (this also stops the Prefect server it started)" if own_server else "")
+        + f", or kill {os.getpid()}"
+    )
+    return "\n".join(lines)
 
 
 def run_ui(args: argparse.Namespace) -> int:
@@ -144,7 +204,37 @@ def run_ui(args: argparse.Namespace) -> int:
         "--port",
         str(args.port),
     ]
-    return subprocess.call(command)
+    server = subprocess.Popen(command, start_new_session=True)  # its own group: stopped as a whole below
+    print(f"MLflow UI: http://127.0.0.1:{args.port} (stop with Ctrl+C or kill {os.getpid()})", flush=True)
+
+    def stop(signum, _frame):
+        raise SystemExit(128 + signum)
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return server.wait()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        stop_group(server)
+
+
+def stop_group(process: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """Stop a child started with ``start_new_session`` and every process it started (MLflow's
+    UI runs its web server in workers of its own)."""
+    try:
+        os.killpg(process.pid, signal.SIGTERM)  # also when the leader is gone and its workers are not
+    except ProcessLookupError:
+        return
+    try:
+        process.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(process.pid, signal.SIGKILL)  # whatever did not stop in the grace time
+    except ProcessLookupError:
+        pass
+    process.wait()
 
 
 def add_commands(sub) -> None:

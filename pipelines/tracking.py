@@ -3,6 +3,7 @@ registered model per marker set (``mocap-fill-cmu41``, ``mocap-fill-pig59``, ...
 
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
@@ -19,6 +20,11 @@ PRIMARY_METHOD = "adaptive"
 
 def start_experiment():
     import mlflow
+
+    if os.environ.get("MOCAP_FILL_VERBOSITY", "1") != "2":  # below --verbose: MLflow's own lines kept back
+        from mlflow.utils.logging_utils import disable_logging
+
+        disable_logging()
 
     if mlflow.get_experiment_by_name(EXPERIMENT) is None:
         mlflow.create_experiment(EXPERIMENT, artifact_location=settings.artifacts_uri())

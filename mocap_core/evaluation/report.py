@@ -59,6 +59,19 @@ def _matched_table(scenarios: dict[str, dict], methods: list[str], ours: str) ->
     return lines
 
 
+# Interpolating baselines: their errors are an order of magnitude above the others', so they
+# must not set a figure's y-scale (their bars or lines are clipped at the top, values written).
+BASELINES = ("spline", "linear")
+
+
+def _y_top(values_by_method: dict[str, np.ndarray]) -> float | None:
+    """The top of the y-axis: 15 % above the largest finite value of the methods other than the
+    baselines, or None (matplotlib's own scale) when only baselines are shown."""
+    kept = [np.asarray(v, dtype=float) for m, v in values_by_method.items() if m not in BASELINES]
+    finite = np.concatenate([v[np.isfinite(v)] for v in kept]) if kept else np.array([])
+    return float(finite.max()) * 1.15 if finite.size and finite.max() > 0 else None
+
+
 def _plot_rmse(results: dict, methods: list[str], path: Path) -> None:
     import matplotlib.pyplot as plt
 
@@ -77,6 +90,15 @@ def _plot_rmse(results: dict, methods: list[str], path: Path) -> None:
             capsize=2,
             label=method,
         )
+    top = _y_top({m: [rows[lab][m]["rmse_mm"] + rows[lab][m]["rmse_std_mm"] for lab in labels] for m in methods})
+    if top is not None:
+        ax.set_ylim(0, top)
+        for i, method in enumerate(methods):
+            for j, lab in enumerate(labels):
+                value = rows[lab][method]["rmse_mm"]
+                if np.isfinite(value) and value > top:  # clipped: the value is written at the top
+                    x = j + (i - (len(methods) - 1) / 2) * width
+                    ax.text(x, top * 0.98, f"{value:.0f}", ha="center", va="top", rotation=90, fontsize=7)
     ax.set_xticks(np.arange(len(labels)), labels)
     ax.set_xlabel("markers missing (new random set every second)")
     ax.set_ylabel("RMSE per missing marker (mm)")
@@ -93,6 +115,14 @@ def _plot_per_frame(case: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(9, 3.6))
     for method, errors in case["errors"].items():
         ax.plot(np.arange(len(errors)) / case["frame_rate"], errors, lw=0.9, label=method)
+    kept = {
+        m: np.nanpercentile(np.asarray(e, dtype=float), 99)
+        for m, e in case["errors"].items()
+        if np.isfinite(np.asarray(e, dtype=float)).any()
+    }
+    top = _y_top({m: np.array([v]) for m, v in kept.items()})
+    if top is not None:
+        ax.set_ylim(0, top)  # the baselines' lines run off the top
     ax.set_xlabel("time (s)")
     ax.set_ylabel("RMSE of removed markers (mm)")
     ax.set_title(f"{case['take']}, N={case['n_missing']} missing, seed {case['seed']}")
@@ -117,6 +147,13 @@ def _plot_trajectory(case: dict, ours: str, path: Path) -> None:
                 est = np.asarray(case["estimates"][method], dtype=float)[:, axis]
                 ax.plot(t, np.where(removed, est, np.nan), style, lw=1.2, label=method)
         ax.fill_between(t, 0, 1, where=removed, color="grey", alpha=0.15, transform=ax.get_xaxis_transform())
+        shown = truth[:, axis]
+        if ours in case["estimates"]:
+            shown = np.concatenate([shown, np.asarray(case["estimates"][ours], dtype=float)[removed, axis]])
+        low, high = np.nanmin(shown), np.nanmax(shown)
+        if np.isfinite(low) and np.isfinite(high):
+            margin = 0.1 * max(high - low, 1.0)
+            ax.set_ylim(low - margin, high + margin)  # the truth and ours set the scale, not the spline
         ax.set_ylabel(f"{'xyz'[axis]} (mm)")
     axes[0].set_title(f"{case['marker']} in {case['take']}: gaps (shaded) at the start and in the middle")
     axes[0].legend(fontsize=8, loc="upper right")
@@ -132,7 +169,8 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
     matplotlib.use("Agg")
     directory.mkdir(parents=True, exist_ok=True)
     results = dict(results, versions=_versions())
-    _plot_rmse(results, methods, directory / "rmse_vs_missing.png")
+    if "protocol" in results["scenarios"]:
+        _plot_rmse(results, methods, directory / "rmse_vs_missing.png")
     _plot_per_frame(results["per_frame_case"], directory / "per_frame_error.png")
     _plot_trajectory(results["trajectory_case"], ours, directory / "trajectory.png")
     text = json.dumps(results, indent=1, allow_nan=True)
@@ -140,15 +178,29 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
 
     sc = results["scenarios"]
     md = ["# mocap-fill evaluation", ""]
+    if results.get("in_sample_takes"):
+        names = ", ".join(t["name"] for t in results["in_sample_takes"])
+        md += [
+            f"**Warning:** test take(s) {names} were among the model's training files (same sha256): "
+            "their scores are in-sample, not a test of new takes.",
+            "",
+        ]
     md += [
         "## RMSE under the paper's protocol",
         "",
         "RMSE in mm per missing marker, mean ± spread (standard deviation) over seeds.",
         "",
     ]
-    md += _table(sc["protocol"], methods)
-    md += ["", "## Spline scenarios, long gaps, one 2-s gap per marker and short gaps", ""]
-    md += _table({**sc["S1"], **sc["S2"], **sc["long"], **sc.get("single", {}), **sc.get("short", {})}, methods)
+    if "protocol" in sc:
+        md += _table(sc["protocol"], methods)
+    else:
+        md += ["Not run (see the scenarios chosen)."]
+    others = {
+        label: cells for group in ("S1", "S2", "long", "single", "short") for label, cells in sc.get(group, {}).items()
+    }
+    if others:
+        md += ["", "## Spline scenarios, long gaps, one 2-s gap per marker and short gaps", ""]
+        md += _table(others, methods)
     if ours in methods and len(methods) > 1:
         md += [
             "",
@@ -177,8 +229,7 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
         "",
         "## Figures",
         "",
-        "![RMSE against markers missing](rmse_vs_missing.png)",
-        "",
+        *(["![RMSE against markers missing](rmse_vs_missing.png)", ""] if "protocol" in sc else []),
         "![Per-frame error along one take](per_frame_error.png)",
         "",
         "![One marker's trajectory in gaps](trajectory.png)",

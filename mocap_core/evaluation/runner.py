@@ -9,9 +9,10 @@ from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.evaluation.report import write_report
 from mocap_core.evaluation.scoring import evaluate, per_frame_error, stage_timings, trajectory_case
 from mocap_core.fillers.registry import filler_settings
-from mocap_core.io.c3d import read_take
+from mocap_core.io.c3d import C3DError, marker_labels, read_take
 from mocap_core.io.model_store import read_metadata
 from mocap_core.methods import build_methods
+from mocap_core.take import model_mismatch
 
 TRAJECTORY_MARKERS = ("LWRA", "RWRA", "LANK")
 
@@ -24,16 +25,40 @@ def run_evaluation(
     seeds: list[int],
     report_dir: Path,
     settings: dict | None = None,
+    groups: list[str] | None = None,
+    step=None,
 ) -> dict:
+    """Read the test files as the model's marker set (refusing a file of another set, as ``fill``
+    does), score and write the report. ``step(done, total, label)`` follows the fills."""
     _, marker_set = build_methods([], model_dir)
-    takes = [read_take(f, marker_set) for f in files]
+    takes = []
+    for path in files:
+        take = read_take(path, marker_set)
+        if marker_set is not None and (reason := model_mismatch(take, marker_labels(path))):
+            raise C3DError(f"{path}: {reason}")
+        takes.append(take)
     return evaluate_takes(
-        takes, model_dir, method_names, missing, seeds, report_dir, progress=_print_progress, settings=settings
+        takes,
+        model_dir,
+        method_names,
+        missing,
+        seeds,
+        report_dir,
+        progress=None if step else _print_progress,
+        settings=settings,
+        groups=groups,
+        step=step,
     )
 
 
 def _print_progress(message: str) -> None:
     print(f"evaluate {message}", file=sys.stderr, flush=True)
+
+
+def in_sample_takes(takes: list, meta: dict | None) -> list[dict]:
+    """The test takes that are (by sha256) among the model's training files."""
+    trained = {f.get("sha256") for f in (meta or {}).get("training_files", [])}
+    return [{"name": t.name, "sha256": t.sha256} for t in takes if t.sha256 and t.sha256 in trained]
 
 
 def evaluate_takes(
@@ -45,16 +70,20 @@ def evaluate_takes(
     report_dir: Path,
     progress=None,
     settings: dict | None = None,
+    groups: list[str] | None = None,
+    step=None,
 ) -> dict:
     """Score the methods on in-memory takes and write the report; returns every number.
-    ``settings`` maps a method name to its fill-time settings."""
+    ``settings`` maps a method name to its fill-time settings, ``groups`` the scenario groups
+    to run (all by default)."""
     progress = progress or (lambda message: None)
     unknown = sorted(set(settings or {}) - set(method_names))
     if unknown:
         raise ValueError(f"settings given for method(s) not evaluated: {', '.join(unknown)}")
     methods, _ = build_methods(method_names, model_dir, settings)
     meta = read_metadata(model_dir) if model_dir else None
-    results = evaluate(takes, methods, missing=missing, seeds=seeds, progress=progress)
+    results = evaluate(takes, methods, missing=missing, seeds=seeds, progress=progress, groups=groups, step=step)
+    results["in_sample_takes"] = in_sample_takes(takes, meta)
     ours = next((n for n in ("adaptive", "liu2006", "global-pca", "trial-pca") if n in methods), method_names[0])
     if "liu2006" in methods:
         progress("per-stage timings")

@@ -69,6 +69,22 @@ def scenarios(missing: Iterable[int] = (5, 8, 10, 15, 20)) -> list[Scenario]:
     return out
 
 
+SCENARIO_GROUPS = ("protocol", "S1", "S2", "long", "single", "short")
+
+
+def select_scenarios(plan: list[Scenario], groups: Iterable[str] | None) -> list[Scenario]:
+    """The scenarios of ``groups`` (all when None), refusing a name that is not a group."""
+    if groups is None:
+        return plan
+    groups = list(groups)
+    unknown = [g for g in groups if g not in SCENARIO_GROUPS]
+    if unknown or not groups:
+        raise ValueError(
+            f"unknown scenario group(s) {', '.join(unknown) or '(none)'}: use {', '.join(SCENARIO_GROUPS)}"
+        )
+    return [s for s in plan if s.group in groups]
+
+
 def matched_ratio(cells: Mapping[str, dict], ours: str, other: str) -> float:
     """RMSE of ``ours`` over that of ``other`` on the samples both filled (pooled over seeds):
     a method that leaves the hardest samples unfilled is not rewarded for it. NaN when they
@@ -103,17 +119,20 @@ def evaluate(
     seeds: Iterable[int] = (0, 1, 2),
     progress: Callable[[str], None] | None = None,
     n_jobs: int | None = None,
+    groups: Iterable[str] | None = None,
+    step: Callable[[int, int, str], None] | None = None,
 ) -> dict:
     """RMSE in mm per missing marker for every scenario and method, pooled over the takes
     for each seed, then mean and spread over seeds. Also per-method fill times.
 
     The (scenario, seed) cells are independent and run on ``n_jobs`` processes (default: one
     per core); every cell's gaps depend only on its scenario and seed, so the numbers are the
-    same for any ``n_jobs``."""
+    same for any ``n_jobs``. ``groups`` keeps only those scenario groups (SCENARIO_GROUPS);
+    ``step(done, total, label)`` is called as fills complete (one cell: every take and method)."""
     from joblib import Parallel, delayed
 
     seeds = list(seeds)
-    plan = scenarios(missing)
+    plan = select_scenarios(scenarios(missing), groups)
     jobs = [(scenario, seed) for scenario in plan for seed in seeds]
     n_jobs = n_jobs or os.cpu_count() or 1
     runner = Parallel(n_jobs=min(n_jobs, len(jobs)), return_as="generator")
@@ -122,11 +141,14 @@ def evaluate(
     per_method: dict[str, dict[str, list]] = {}
     calib: dict[str, dict[str, list[int]]] = {}
     common_sums: dict[str, dict[str, dict[str, list]]] = {}
-    for number, ((scenario, _seed), (totals, cell_calib, seconds, frames, common)) in enumerate(
+    for number, ((scenario, seed), (totals, cell_calib, seconds, frames, common)) in enumerate(
         zip(jobs, cells_out, strict=True), 1
     ):
         if progress and number % len(seeds) == 0:
             progress(f"[{number // len(seeds)}/{len(plan)}] {scenario.group} {scenario.label}")
+        if step:
+            fills = len(takes) * len(methods)
+            step(number * fills, len(jobs) * fills, f"{scenario.group} {scenario.label}, seed {seed}")
         key = f"{scenario.group}/{scenario.label}"
         for name in methods:
             per_method.setdefault(key, {}).setdefault(name, []).append(tuple(totals[name]))
