@@ -72,7 +72,8 @@ def _y_top(values_by_method: dict[str, np.ndarray]) -> float | None:
     return float(finite.max()) * 1.15 if finite.size and finite.max() > 0 else None
 
 
-def _plot_rmse(results: dict, methods: list[str], path: Path) -> None:
+def _plot_rmse(results: dict, methods: list[str], path: Path) -> tuple[float, float]:
+    """The protocol's bars per method; returns the y-axis range drawn."""
     import matplotlib.pyplot as plt
 
     rows = results["scenarios"]["protocol"]
@@ -107,9 +108,11 @@ def _plot_rmse(results: dict, methods: list[str], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return ax.get_ylim()
 
 
-def _plot_per_frame(case: dict, path: Path) -> None:
+def _plot_per_frame(case: dict, path: Path) -> tuple[float, float]:
+    """Each method's error along the take; returns the y-axis range drawn."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(9, 3.6))
@@ -131,6 +134,7 @@ def _plot_per_frame(case: dict, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return ax.get_ylim()
 
 
 def _plot_trajectory(case: dict, ours: str, path: Path) -> None:
