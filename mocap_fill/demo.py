@@ -79,6 +79,9 @@ def run_pipeline_demo(workdir: Path, seed: int = 0) -> dict:
     from pipelines import settings
 
     settings.configure(workdir / "state")
+    from pipelines.commands import record_events_as_they_arrive, settle_prefect_events
+
+    record_events_as_they_arrive()
     from pipelines import flows
     from pipelines.manifest import Entry, write_manifest
 
@@ -106,5 +109,6 @@ def run_pipeline_demo(workdir: Path, seed: int = 0) -> dict:
     rmse = rmse_per_marker(truth.positions, filled.positions, removed & truth.observed)
     print(f"pipeline: bulk fill of {inbox} with the champion: {json.dumps(summary)}")
     print(f"pipeline: RMSE of the bulk-filled take against the original: {rmse:.1f} mm")
+    settle_prefect_events()
     print(f"MLflow store: {workdir / 'state'} (mocap-fill ui --home {workdir / 'state'})")
     return summary

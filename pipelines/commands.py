@@ -28,6 +28,12 @@ def _store(args) -> str:
     return args.store or str(settings.home() / "store")
 
 
+def record_events_as_they_arrive() -> None:
+    """Before Prefect starts: its temporary server writes each task-run event as it arrives, so
+    that none is pending when it stops (see ``settle_prefect_events``)."""
+    os.environ.setdefault("PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE", "1")
+
+
 def settle_prefect_events() -> None:
     """Send the run's last events to Prefect's server while it still runs. Without this the
     events worker is drained at interpreter exit, when the temporary server is being stopped:
@@ -97,8 +103,7 @@ def check_arguments(args: argparse.Namespace) -> None:
 def run_pipeline(args: argparse.Namespace) -> int:
     check_arguments(args)
     settings.configure(args.home)
-    # the temporary server records each task-run event as it arrives, so none is pending when it stops
-    os.environ.setdefault("PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE", "1")
+    record_events_as_they_arrive()
     flows = _flows()
     params = parse_assignments(getattr(args, "param", None) or [])
     if args.step == "ingest":

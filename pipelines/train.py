@@ -7,11 +7,13 @@ import time
 from pathlib import Path
 
 from prefect import flow, task, unmapped
+from prefect.futures import as_completed
 
 from mocap_core.fillers.liu2006 import LiuMcMillanFiller
 from mocap_core.fillers.registry import check_settings
 from mocap_core.io.files import file_sha256
 from mocap_core.io.model_store import save_model
+from mocap_fill.progress import progress
 from pipelines import settings, store, tracking
 from pipelines.caching import cached_task, subset
 from pipelines.ingest import ingest_flow
@@ -108,7 +110,11 @@ def train_flow(
         raise ValueError("the manifests need takes in both the train and the test split")
     t0 = time.perf_counter()
     seg_params = subset(params, LiuMcMillanFiller.SEGMENTATION_PARAMS)
-    segments = [f.result() for f in segment_task.map(train_paths, params=unmapped(seg_params))]
+    futures = segment_task.map(train_paths, params=unmapped(seg_params))
+    with progress("train: segment", len(futures), "takes") as step:
+        for done, _ in enumerate(as_completed(futures), 1):
+            step(done, len(futures), "")
+    segments = [f.result() for f in futures]
     t_segment = time.perf_counter() - t0
     forest = forest_task(train_paths, segments, subset(params, LiuMcMillanFiller.FOREST_PARAMS))
     t_forest = time.perf_counter() - t0 - t_segment

@@ -151,3 +151,38 @@ def test_demo_compares_the_methods_on_the_samples_both_fill(tmp_path, capsys):
     ours_overall = float(next(line for line in out.splitlines() if line.startswith("adaptive")).split()[2])
     ours_common = float(n10.split("/")[1].split()[0])
     assert ours_common < ours_overall  # adaptive's hardest samples are the ones trial-pca leaves open
+
+
+def test_progress_on_a_terminal_is_a_bar_with_the_time_left(monkeypatch):
+    """On a terminal (a pseudo-terminal here) progress is tqdm's bar: count, bar and ETA."""
+    import fcntl
+    import io
+    import os
+    import pty
+    import struct
+    import termios
+
+    from mocap_fill.progress import progress
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # a terminal 120 columns wide
+    terminal = io.TextIOWrapper(os.fdopen(slave, "wb", buffering=0), write_through=True)
+    monkeypatch.setattr("sys.stderr", terminal)
+    with progress("fill", 4, "takes") as step:
+        for done in range(1, 5):
+            step(done, 4, f"take{done}.c3d")
+    terminal.flush()
+    shown = ""
+    while chunk := _read_ready(master):
+        shown += chunk
+    terminal.close()
+    os.close(master)
+    assert "fill: 100%" in shown and "4/4" in shown and "take4.c3d" in shown, shown
+    assert "<" in shown  # tqdm's [elapsed<remaining]
+
+
+def _read_ready(fd: int) -> str:
+    import os
+    import select
+
+    return os.read(fd, 65536).decode(errors="replace") if select.select([fd], [], [], 0.5)[0] else ""

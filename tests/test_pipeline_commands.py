@@ -93,3 +93,15 @@ def test_ui_stops_its_mlflow_server_on_sigterm_and_sigint(sig, tmp_path):
             child.kill()
         ui.kill()
         ui.wait()
+
+
+@pytest.mark.slow
+def test_pipeline_ingest_that_succeeds_prints_no_traceback(tmp_path):
+    """Run twice on one home (the second finds every take unchanged and ends fastest, when the
+    recorder's interrupted writes used to log 'Error flushing 1 events' with CancelledError)."""
+    manifest = str(ROOT / "data_manifests" / "samples.csv")
+    for _ in range(2):
+        done = _run("pipeline", "ingest", "--home", str(tmp_path / "home"), manifest, cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        assert '"status"' in done.stdout
+        assert done.stderr == "", done.stderr
