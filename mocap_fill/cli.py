@@ -250,6 +250,11 @@ class Parser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
         super().__init__(*args, **kwargs)
 
+    def add_argument(self, *args, **kwargs):
+        if not kwargs.get("help") and kwargs.get("default") not in (None, False, []):
+            kwargs["help"] = "default: %(default)s"  # argparse shows no help line for an option without help
+        return super().add_argument(*args, **kwargs)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="mocap-fill", description="Fill missing markers in motion-capture takes.")

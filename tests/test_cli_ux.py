@@ -27,19 +27,21 @@ def normal_verbosity():
 
 
 def _options(parser: argparse.ArgumentParser, path: str = "mocap-fill"):
+    """(command, option, the command's help text without whitespace) for every option with a default."""
+    text = "".join(parser.format_help().split())  # the formatter wraps long defaults, also at hyphens
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             for name, sub in action.choices.items():
                 yield from _options(sub, f"{path} {name}")
         elif action.option_strings and action.default not in (None, False, [], argparse.SUPPRESS):
-            yield path, action, parser.formatter_class(path)._get_help_string(action) % vars(action)
+            yield path, action, text
 
 
 def test_every_option_with_a_default_shows_it_in_its_help():
     found = list(_options(build_parser()))
     assert len(found) > 15
     for path, action, text in found:
-        assert f"(default: {action.default})" in text, (path, action.option_strings, text)
+        assert "default:" + "".join(str(action.default).split()) in text, (path, action.option_strings)
 
 
 @needs_gait
