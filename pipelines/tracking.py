@@ -18,13 +18,19 @@ REGISTERED_PREFIX = "mocap-fill-"
 PRIMARY_METHOD = "adaptive"
 
 
-def start_experiment():
-    import mlflow
-
-    if os.environ.get("MOCAP_FILL_VERBOSITY", "1") != "2":  # below --verbose: MLflow's own lines kept back
+def quiet_mlflow() -> None:
+    """Below ``--verbose``, MLflow's own lines ('Successfully registered model ...', download bars) are kept back."""
+    if os.environ.get("MOCAP_FILL_VERBOSITY", "1") != "2":
+        os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
         from mlflow.utils.logging_utils import disable_logging
 
         disable_logging()
+
+
+def start_experiment():
+    import mlflow
+
+    quiet_mlflow()
 
     if mlflow.get_experiment_by_name(EXPERIMENT) is None:
         mlflow.create_experiment(EXPERIMENT, artifact_location=settings.artifacts_uri())
@@ -149,6 +155,7 @@ def champion_model_dir(marker_set: str) -> tuple[str, Path] | None:
     import mlflow
     from mlflow.exceptions import MlflowException
 
+    quiet_mlflow()
     client = mlflow.MlflowClient()
     try:
         version = client.get_model_version_by_alias(registered_name(marker_set), "champion")
