@@ -36,8 +36,9 @@ def set_verbosity(quiet: bool = False, verbose: bool = False) -> None:
             os.environ.setdefault(key, library_level)  # a level the user set wins
         else:
             os.environ[key] = library_level
-    for name in ("mlflow", "alembic", "prefect", "httpx"):
+    for name in ("mlflow", "alembic", "prefect"):
         logging.getLogger(name).setLevel(library_level)
+    logging.getLogger("httpx").setLevel("WARNING")  # one line per HTTP request to Prefect's server, even with --verbose
     if _level < VERBOSE:
         for module in ("mlflow", "pydantic", "prefect"):
             warnings.filterwarnings("ignore", module=module)
