@@ -25,6 +25,7 @@ from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import trc_text
 from mocap_core.markerset import MarkerSet
 from mocap_core.result import FillResult
+from mocap_core.routing import gaps_left_open
 from mocap_core.take import Take, model_mismatch
 
 OUTPUT_SUFFIXES = {"c3d": ".c3d", "trc": ".trc", "parquet": ".parquet"}
@@ -60,6 +61,8 @@ class Chosen:
     take: Take
     file_labels: list[str]
     record: dict = field(default_factory=dict)
+    file_take: Take | None = None  # the file's own markers, for the gaps a fill leaves open
+    models: str = ""  # the models that were available, named in those gaps' reasons
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,8 @@ def fill_file(source: Path, chosen: Chosen, outputs: Sequence[Path], picture: bo
     except MemoryError as exc:
         raise MemoryError(f"{chosen.take.n_frames} frames x {chosen.take.n_markers} markers: {exc}") from None
     report = gap_report(chosen.take, result) | chosen.record
+    own = chosen.file_take if chosen.file_take is not None else chosen.take
+    report["left_open"] = gaps_left_open(own, result, chosen.models)  # every gap not filled, and why
     written = [(_part_name(p), p) for p in outputs]
     parts: list[tuple[Path, Path]] = []  # (temporary, final) in the order they are renamed
     try:

@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from prefect import flow, task, unmapped
+from prefect.futures import as_completed
 from prefect.task_runners import ThreadPoolTaskRunner
 
 from mocap_core.batch_report import write_batch_report
@@ -18,7 +19,9 @@ from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
 from mocap_core.markerset import best_marker_set
+from mocap_core.routing import missing_samples
 from mocap_core.take import model_mismatch
+from mocap_fill.progress import progress
 from pipelines import tracking
 
 FALLBACK_METHOD = "trial-pca"  # for takes of a marker set no model knows: needs no training
@@ -54,22 +57,25 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
         "model_version": version,
         "filled": done.result.n_filled,
         "left": done.result.n_unfilled,
+        "marker_set": chosen.take.marker_set.name,
+        "left_open": done.report["left_open"],
     } | ({"repaired": "an output without its fill.json was filled again"} if lone else {})
 
 
 def _choose(path: Path, loaded: dict, method: str, settings: dict) -> tuple[Chosen, str]:
     """The model of the take's marker set, or the model-free fallback when none fits."""
     labels = marker_labels_isolated(path)  # a crash costs only this file
-    chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()])
+    own = read_take_isolated(path)  # the file's own markers: where its gaps are routes the take
+    chosen = best_marker_set(labels, [m.marker_set_ for _, m in loaded.values()], missing_samples(own))
+    known = ", ".join(sorted(loaded)) or "none"
     take = read_take_isolated(path, chosen) if chosen is not None else None
     if take is not None and model_mismatch(take, labels) is None:
         version, model = loaded[chosen.name]
         filler = build_filler(method, model, settings)
         note = ""
     else:
-        version, take = "none", read_take_isolated(path)
+        version, take = "none", own
         filler = build_filler(FALLBACK_METHOD)
-        known = ", ".join(sorted(loaded)) or "none"
         note = f"no model for this take's marker set (models: {known}): filled by {FALLBACK_METHOD}"
     record = {
         "model_version": version,
@@ -78,7 +84,7 @@ def _choose(path: Path, loaded: dict, method: str, settings: dict) -> tuple[Chos
         "settings": filler_settings(filler),
         "note": note,
     }
-    return Chosen(filler, take, labels, record), version
+    return Chosen(filler, take, labels, record, file_take=own, models=known), version
 
 
 @functools.lru_cache(maxsize=4)
@@ -127,14 +133,18 @@ def fill_flow(
 
 
 def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, settings: dict) -> dict:
+    if not Path(inbox).is_dir():
+        raise ValueError(f"{inbox}: the inbox is not a folder")
     if model_dir is None:
         models = {name: [version, str(path)] for name, (version, path) in tracking.champions().items()}
         if not models:
             raise ValueError("no champion model in the registry: train one first or pass --model")
+        model_names = {name: f"{tracking.registered_name(name)} version {v}" for name, (v, _) in models.items()}
     else:
         model_path = Path(model_dir)
         meta = json.loads((model_path / "model.json").read_text())
         models = {meta["marker_set"]["name"]: ["dir:" + meta["files"]["arrays.npz"][:16], str(model_path)]}
+        model_names = {name: f"{model_path} ({name}, {v})" for name, (v, _) in models.items()}
     out = Path(outbox)
     out.mkdir(parents=True, exist_ok=True)
     sources = sorted(p for p in Path(inbox).rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
@@ -146,6 +156,9 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         method=unmapped(method),
         settings=unmapped(settings),
     )
+    with progress("fill", len(sources), "takes") as step:
+        for done, future in enumerate(as_completed(futures), 1):
+            step(done, len(sources), future.result()["file"])
     records = [f.result() for f in futures]
     rejected = [r for r in records if r["status"] == "rejected"]
     summary = {
@@ -155,9 +168,8 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         "inputs": len(sources),
         "skipped_done": sum(r["status"] == "skipped" for r in records),
         "filled": sum(r["status"] == "filled" for r in records),
-        "filled_by_model": {
-            v: sum(r.get("model_version") == v for r in records) for v in {r.get("model_version") for r in records} if v
-        },
+        "filled_by_model": _count_by_model(records, model_names),
+        "left_open": {r["file"]: r["left_open"] for r in records if r.get("left_open")},
         "rejected": rejected,
     }
     write_json(out / "rejected.json", rejected)
@@ -165,3 +177,19 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
     done = [report_path(out / r["file"]) for r in records if r["status"] != "rejected"]
     write_batch_report(out, done, rejected)
     return summary
+
+
+def _count_by_model(records: list[dict], model_names: dict[str, str]) -> dict[str, int]:
+    """Takes filled per model, each named as registered (``mocap-fill-pig59 version 1``) or by its
+    directory; takes no model's set fits are counted under the fallback method."""
+    counts: dict[str, int] = {}
+    for record in records:
+        if record["status"] != "filled":
+            continue
+        if record.get("model_version") == "none":
+            name = f"none ({FALLBACK_METHOD} on the file's own markers)"
+        else:
+            marker_set = record.get("marker_set")
+            name = model_names.get(marker_set, f"{marker_set} {record.get('model_version')}")
+        counts[name] = counts.get(name, 0) + 1
+    return counts
