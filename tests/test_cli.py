@@ -76,6 +76,7 @@ def test_fill_refuses_to_overwrite_its_input(model_dir, gapped_file, capsys):
     assert main(["fill", str(path), "--out", str(path.parent), "--model", str(model_dir)]) == 1
     assert "refusing to write over the input" in capsys.readouterr().err
     assert path.read_bytes() == before
+    assert [p.name for p in path.parent.iterdir()] == [path.name]  # no lock file left beside the input
 
 
 def test_errors_are_one_line_with_nonzero_exit(tmp_path, capsys):
@@ -132,7 +133,7 @@ def test_fill_refuses_a_take_of_another_marker_set(model_dir, tmp_path, capsys):
     path = SHARED / "c3d_zoo" / "btk_Eb015pi_pc_int.c3d"  # none of the 41 CMU markers
     assert main(["fill", str(path), "--out", str(tmp_path), "--model", str(model_dir)]) == 1
     assert "another set than the model's" in capsys.readouterr().err
-    assert [p.name for p in tmp_path.iterdir()] == [".mocap-fill.lock"]  # no output, only the lock
+    assert list(tmp_path.iterdir()) == []  # no output, and no lock file left behind
 
 
 def test_same_named_inputs_never_overwrite_each_other(tmp_path, capsys):
