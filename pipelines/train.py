@@ -49,26 +49,32 @@ def evaluate_task(
     seeds: list[int],
     report_dir: str,
     fill_settings: dict | None = None,
+    methods: list[str] = tuple(EVALUATED_METHODS),
 ) -> dict:
     """The evaluation protocol on the test takes, with its report (tables and figures)."""
     from mocap_core.evaluation.runner import evaluate_takes
 
     takes = [store.read_take(Path(p)) for p in parquet_paths]
     return evaluate_takes(
-        takes, model_dir, EVALUATED_METHODS, list(missing), list(seeds), Path(report_dir), settings=fill_settings
+        takes, model_dir, list(methods), list(missing), list(seeds), Path(report_dir), settings=fill_settings
     )
 
 
 @cached_task()
 def champion_score_task(
-    model_dir: str, parquet_paths: list[str], missing: list[int], seeds: list[int], fill_settings: dict | None
+    model_dir: str,
+    parquet_paths: list[str],
+    missing: list[int],
+    seeds: list[int],
+    fill_settings: dict | None,
+    methods: list[str] = tuple(EVALUATED_METHODS),
 ) -> float:
     """The champion's score on the test takes, cached on the model's and the takes' content:
     an unchanged champion on unchanged takes is not evaluated again."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as report_dir:
-        results = evaluate_task.fn(model_dir, parquet_paths, missing, seeds, report_dir, fill_settings)
+        results = evaluate_task.fn(model_dir, parquet_paths, missing, seeds, report_dir, fill_settings, methods)
     return tracking.primary_score(results)
 
 
@@ -90,10 +96,12 @@ def train_flow(
     seeds: list[int] = (0,),
     data_root: str | None = None,
     fill_settings: dict | None = None,
+    methods: list[str] = tuple(EVALUATED_METHODS),
 ) -> dict:
     """Ingest, train, evaluate on the test split, log to MLflow, register the model, and crown
     it champion only if it beats the current champion on the same test takes. ``params`` are
-    liu2006 training hyper-parameters, ``fill_settings`` maps a method to its fill-time settings."""
+    liu2006 training hyper-parameters, ``fill_settings`` maps a method to its fill-time settings,
+    ``methods`` are those evaluated (the champion is chosen by the primary method's score)."""
     from mocap_core.fillers.parameters import coerce_params
 
     params = coerce_params("liu2006 training", LiuMcMillanFiller().get_params(), params or {})
@@ -115,7 +123,9 @@ def train_flow(
     out_dir = settings.home() / "models" / f"model-{int(time.time() * 1000)}"
     model_dir = assemble_task(train_paths, segments, forest, params, str(out_dir))
     report_dir = out_dir.with_name(out_dir.name + "-report")
-    results = evaluate_task(model_dir, test_paths, list(missing), list(seeds), str(report_dir), fill_settings)
+    results = evaluate_task(
+        model_dir, test_paths, list(missing), list(seeds), str(report_dir), fill_settings, list(methods)
+    )
     run_id, version, new = log_training_run(
         model_dir,
         str(report_dir),
@@ -129,14 +139,21 @@ def train_flow(
     champion = tracking.champion_model_dir(marker_set)
     champion_score = None
     if champion is not None:
-        champion_score = champion_score_task(str(champion[1]), test_paths, list(missing), list(seeds), fill_settings)
+        champion_score = champion_score_task(
+            str(champion[1]), test_paths, list(missing), list(seeds), fill_settings, list(methods)
+        )
     summary = promote(run_id, marker_set, version, new, tracking.primary_score(results), champion, champion_score)
     return summary | {"model_dir": str(model_dir)}
 
 
 @flow(name="mocap-fill-retrain")
 def retrain_flow(
-    training_inbox: str, manifest_paths: list[str], store_root: str, subject: str = "inbox", params: dict | None = None
+    training_inbox: str,
+    manifest_paths: list[str],
+    store_root: str,
+    subject: str = "inbox",
+    params: dict | None = None,
+    methods: list[str] = tuple(EVALUATED_METHODS),
 ) -> dict:
     """Takes dropped in ``training_inbox`` are added (as training takes of ``subject``) to the
     manifests' data, the model is retrained and compared with the champion."""
@@ -151,4 +168,4 @@ def retrain_flow(
     if not entries:
         raise ValueError(f"{inbox}: no .c3d takes to retrain with")
     manifest = write_manifest(settings.home() / "inbox_manifest.csv", entries, data_root=inbox)
-    return train_flow([*manifest_paths, str(manifest)], store_root, params=params)
+    return train_flow([*manifest_paths, str(manifest)], store_root, params=params, methods=list(methods))

@@ -1,4 +1,5 @@
-"""Shared fixtures: the real takes in ../shared/data (tests that need them skip without it)."""
+"""Shared fixtures: the real takes in ../shared/data (tests that need them skip without it), the bundled
+samples, and the models trained on them once per session."""
 
 from __future__ import annotations
 
@@ -45,6 +46,19 @@ def sample_takes():
 
 
 @pytest.fixture(scope="session")
-def liu_model_small(sample_takes):
-    """Trained on one bundled take (subject 02) only; always available."""
-    return LiuMcMillanFiller(seed=0).fit([sample_takes["02_05.c3d"]])
+def model_dir(tmp_path_factory):
+    """The one trained model of the tests that need a model but not the shared data: trained once by
+    ``mocap-fill train`` on the bundled take of subject 02 (seed 0) and saved once; read only."""
+    from mocap_fill.cli import main
+
+    out = tmp_path_factory.mktemp("model")
+    assert main(["train", str(SAMPLES / "02_05.c3d"), "--out", str(out), "--seed", "0"]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def liu_model_small(model_dir):
+    """``model_dir`` loaded: the same arrays as ``LiuMcMillanFiller(seed=0).fit`` on 02_05 (tests/test_fill.py)."""
+    from mocap_core.io.model_store import load_model
+
+    return load_model(model_dir)

@@ -28,6 +28,7 @@ def _gapped(take, n_missing, seed=0):
     return take.with_missing(removed), removed
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_missing", [5, 10])
 def test_adaptive_beats_the_peers_on_a_held_out_subject(n_missing, liu_model, held_out):
     gapped, removed = _gapped(held_out, n_missing)
@@ -44,6 +45,7 @@ def test_adaptive_beats_the_peers_on_a_held_out_subject(n_missing, liu_model, he
     assert score["adaptive"] < 0.7 * min(v for k, v in score.items() if k != "adaptive"), score
 
 
+@pytest.mark.slow
 def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
     gapped, removed = _gapped(held_out, 8, seed=2)
 
@@ -60,6 +62,7 @@ def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
     assert full < 0.85 * with_border < with_take < prior_only, (full, with_border, with_take, prior_only)
 
 
+@pytest.mark.slow
 def test_rigid_bridging_restores_a_head_marker_within_a_few_mm(liu_model, held_out):
     """The four head markers move as one body: a 1-s gap of one of them is bridged from the
     other three far better than the Gaussian pose model can."""
@@ -145,6 +148,7 @@ def test_short_gaps_are_filled_by_spline(liu_model_small, sample_takes):
     np.testing.assert_array_equal(ours[removed], spline[removed])
 
 
+@pytest.mark.slow
 def test_a_marker_never_seen_in_the_take_is_estimated_from_the_prior(liu_model, held_out):
     removed = np.zeros(held_out.observed.shape, dtype=bool)
     removed[:, CMU41.index("RELB")] = True
@@ -175,6 +179,7 @@ def test_bridge_factor_is_zero_at_borders_and_grows_inside():
     assert f[10] < f[15] and f[19] == f[20] == 1.0
 
 
+@pytest.mark.slow
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     seed=st.integers(0, 10_000),
@@ -203,6 +208,7 @@ def test_fill_keeps_its_promises_for_random_gaps(liu_model_small, sample_takes, 
         np.testing.assert_array_equal(result.filled | result.unfilled, ~obs)
 
 
+@pytest.mark.slow
 def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, held_out):
     """Share of errors within 1 and 2 std against the 68 / 95 % of a calibrated Gaussian, for
     the self-validated std and for the Gaussian model's own std (previous default)."""
@@ -222,6 +228,7 @@ def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, h
     assert abs(ours[1] - 0.95) < 0.5 * abs(model_std[1] - 0.95), (ours, model_std)
 
 
+@pytest.mark.slow
 def test_a_take_whose_only_gaps_are_whole_markers_still_combines_the_estimators(liu_model, held_out):
     """No validation gaps can be copied from a marker missing for the whole take; hiding its
     nearest seen marker measures the estimators instead (before, the Gaussian alone was used)."""

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from mocap_core import CMU41
@@ -60,6 +61,7 @@ def test_estimates_move_with_the_body_and_need_no_body_frame(liu_model_small, sa
     np.testing.assert_allclose(after[removed], expected[removed], atol=1e-6)
 
 
+@pytest.mark.slow
 def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_model, held_out):
     removed = np.zeros(held_out.observed.shape, dtype=bool)
     removed[100:340, CMU41.index("LSHO")] = True

@@ -2,6 +2,7 @@
 marker just was loses that offset near the border, on real takes."""
 
 import numpy as np
+import pytest
 
 from mocap_core import CMU41
 from mocap_core.evaluation.protocol import window_gaps
@@ -51,6 +52,7 @@ def test_a_border_without_two_observed_frames_corrects_nothing(sample_takes):
     assert error[-1] < 3.0 and abs(error[0] - np.sqrt(3) * 15.0) < 0.1  # 199 frames from the end: e^-6.6 of it
 
 
+@pytest.mark.slow
 def test_adaptive_with_border_offsets_beats_itself_without_on_a_held_out_subject(liu_model, held_out):
     """Under the protocol at N=15 and 20 (where the Gaussian's own border continuity is off), against
     ``border_offset_s=0`` in the same test; measured 0.94 and 0.95 on this take."""

@@ -110,6 +110,7 @@ def test_a_writer_stopped_half_way_leaves_no_partial_file(tmp_path):
     assert not target.exists() and not stale.exists()
 
 
+@pytest.mark.slow
 def test_a_daemonic_caller_gets_the_same_isolation_through_a_subprocess(monkeypatch, crashing_copy):
     # Dask workers are daemonic processes, which multiprocessing does not let have children.
     import mocap_core.io.isolated as isolated

@@ -1,9 +1,11 @@
 import numpy as np
+import pytest
 
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
 
 
+@pytest.mark.slow
 def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu_takes):
     """Errors come in whole gaps that are off; there the estimators disagree more than their error
     model expects, and the spread guide widens those gaps' std (and narrows it where they agree).

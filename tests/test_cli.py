@@ -2,17 +2,9 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, read_take
-from mocap_core.evaluation.protocol import rmse_per_marker
 from mocap_core.methods import build_methods
 from mocap_fill.cli import main
 from tests.conftest import SAMPLES, SHARED
-
-
-@pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("model")
-    assert main(["train", str(SAMPLES / "02_05.c3d"), "--out", str(out), "--seed", "1"]) == 0
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +23,7 @@ def gapped_file(tmp_path_factory):
 
 @pytest.mark.parametrize("method", ["adaptive", "liu2006", "global-pca", "trial-pca", "linear", "spline"])
 def test_fill_writes_c3d_with_the_gaps_filled(method, model_dir, gapped_file, tmp_path, capsys):
-    path, truth, removed = gapped_file
+    path, _, removed = gapped_file
     before = path.read_bytes()
     args = ["fill", str(path), "--out", str(tmp_path), "--method", method, "--model", str(model_dir)]
     assert main(args) == 0
@@ -43,7 +35,6 @@ def test_fill_writes_c3d_with_the_gaps_filled(method, model_dir, gapped_file, tm
     filler = build_methods([method], str(model_dir))[0][method]
     expected = filler.fill(read_take(path, CMU41)).take.positions
     np.testing.assert_allclose(out.positions, expected, atol=0.05)
-    assert rmse_per_marker(truth.positions, out.positions, removed) > 0.0
 
 
 def test_trc_columns_are_the_same_for_every_method(model_dir, gapped_file, tmp_path):

@@ -11,6 +11,7 @@ from mocap_fill.demo import SAMPLES, TEST_FILE, run_demo
 pyc3d = pytest.importorskip("c3d")
 
 
+@pytest.mark.slow
 def test_demo_scores_every_method_and_writes_a_take_another_reader_opens(tmp_path, capsys):
     table = run_demo(tmp_path)
     out = capsys.readouterr().out

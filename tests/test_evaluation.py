@@ -123,16 +123,15 @@ def test_samples_missing_in_the_original_are_never_scored(sample_takes):
     assert not mask[:, 0].any() and mask[:, 1:].all()
 
 
-def test_evaluate_command_writes_the_report(tmp_path, capsys):
-    model = tmp_path / "model"
-    assert main(["train", str(SAMPLES / "02_05.c3d"), "--out", str(model)]) == 0
+@pytest.mark.slow
+def test_evaluate_command_writes_the_report(model_dir, tmp_path, capsys):
     report = tmp_path / "report"
     args = [
         "evaluate",
         str(SAMPLES / "85_02.c3d"),
         str(SAMPLES / "cmu_dribble_shoot_basketball.c3d"),
         "--model",
-        str(model),
+        str(model_dir),
         "--missing",
         "5,10",
         "--seeds",

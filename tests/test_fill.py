@@ -30,6 +30,7 @@ def test_observed_samples_come_back_bit_identical(method, liu_model_small, sampl
     assert np.isnan(result.take.positions[result.unfilled]).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_missing", [5, 10])
 def test_liu2006_beats_interpolation_on_a_held_out_subject(n_missing, liu_model, held_out):
     gapped, removed = _gapped(held_out, n_missing)
@@ -41,6 +42,7 @@ def test_liu2006_beats_interpolation_on_a_held_out_subject(n_missing, liu_model,
     assert scores["liu2006"] < scores["spline"], scores
 
 
+@pytest.mark.slow
 def test_global_pca_beats_interpolation_on_a_held_out_subject(training_takes, held_out):
     gapped, removed = _gapped(held_out, 8)
     glob = GlobalPCAFiller().fit(training_takes)
@@ -49,6 +51,7 @@ def test_global_pca_beats_interpolation_on_a_held_out_subject(training_takes, he
     assert ours < linear
 
 
+@pytest.mark.slow
 def test_same_seed_gives_same_model_and_fill(sample_takes, liu_model_small):
     again = LiuMcMillanFiller(seed=0).fit([sample_takes["02_05.c3d"]])
     a, b = _state_arrays(liu_model_small), _state_arrays(again)
@@ -91,6 +94,7 @@ def test_interpolation_holds_gaps_at_the_ends(sample_takes):
         np.testing.assert_array_equal(out[-30:], np.repeat(take.positions[-31:-30, marker], 30, axis=0))
 
 
+@pytest.mark.slow
 def test_staged_training_equals_one_call(sample_takes, liu_model_small):
     """A pipeline that caches segmentation and the forest gets exactly the same model."""
     takes = [sample_takes["02_05.c3d"]]

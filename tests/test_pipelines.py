@@ -16,6 +16,7 @@ from pipelines.manifest import ManifestError, read_manifest, resolve_entry
 from tests.conftest import ROOT, SAMPLES, SHARED
 
 SAMPLE_MANIFEST = ROOT / "data_manifests" / "samples.csv"
+EVALUATED = ["adaptive", "linear"]  # the primary method and a model-free one: the flows' plumbing, not the scores
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,7 @@ def flows(home):
 @pytest.fixture(scope="module")
 def trained(home, flows):
     """A first training run on the samples: it registers the first champion."""
-    return flows.train_flow([str(SAMPLE_MANIFEST)], str(home / "store"), missing=[5], seeds=[0])
+    return flows.train_flow([str(SAMPLE_MANIFEST)], str(home / "store"), missing=[5], seeds=[0], methods=EVALUATED)
 
 
 def _result_files(home: Path) -> set[str]:
@@ -97,6 +98,7 @@ def test_manifest_urls_are_fetched_once_and_verified(tmp_path):
     assert resolve_entry(url_entry, None, tmp_path) == first
 
 
+@pytest.mark.slow
 def test_ingest_writes_partitioned_parquet_and_skips_unchanged(home, flows):
     from mocap_core import CMU41, read_take
     from pipelines import store
@@ -120,6 +122,7 @@ def test_ingest_writes_partitioned_parquet_and_skips_unchanged(home, flows):
     assert {r["status"] for r in again} == {"unchanged"}
 
 
+@pytest.mark.slow
 def test_train_logs_registers_and_compares(home, flows, trained):
     import mlflow
 
@@ -127,14 +130,14 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     first = trained
     assert first["alias"] == "champion"
     cached = _result_files(home)
-    second = flows.train_flow([str(SAMPLE_MANIFEST)], store_root, missing=[5], seeds=[0])
+    second = flows.train_flow([str(SAMPLE_MANIFEST)], store_root, missing=[5], seeds=[0], methods=EVALUATED)
     # segmentation and forest came from the cache; only the champion's score is new
     assert len(_result_files(home) - cached) == 1 and cached <= _result_files(home)
     assert second["champion_score"] == pytest.approx(first["score"])
     # the identical retrain reproduced the champion: no second registered version
     assert second["version"] == first["version"] and not second["new_version"] and second["alias"] == "champion"
     run = mlflow.get_run(second["run_id"])
-    assert run.data.metrics["rmse_mm.adaptive.protocol.N5"] > 0
+    assert run.data.metrics["rmse_mm.adaptive.protocol.N5"] == pytest.approx(second["score"])  # what crowns
     assert "rmse_mm.linear.S2" in run.data.metrics and "fill.adaptive.prior_frames" in run.data.params
     assert any(k.startswith("manifest.samples.sha256") for k in run.data.params)
     client = mlflow.MlflowClient()
@@ -172,6 +175,7 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     assert int(out["filled"].sum()) == 100 and out[["x", "y", "z"]].notna().all().all()
 
 
+@pytest.mark.slow
 def test_bulk_fill_mirrors_the_inbox_tree(home, flows, trained, tmp_path):
     """Two takes with one name in different folders both get their own outputs."""
     inbox, outbox = tmp_path / "inbox", tmp_path / "outbox"
@@ -189,6 +193,7 @@ def test_bulk_fill_mirrors_the_inbox_tree(home, flows, trained, tmp_path):
         flows.fill_flow(str(inbox), str(outbox), settings={"nonsense": 1})
 
 
+@pytest.mark.slow
 def test_bulk_fill_rejects_bad_files_and_skips_done(home, flows, trained, tmp_path):
     inbox, outbox = tmp_path / "inbox", tmp_path / "outbox"
     inbox.mkdir()
@@ -247,7 +252,8 @@ def test_a_second_job_on_the_same_outbox_waits_then_gives_up(tmp_path):
         pass
 
 
-def test_a_killed_bulk_fill_leaves_no_partial_output_and_a_rerun_completes(home, flows, tmp_path):
+@pytest.mark.slow
+def test_a_killed_bulk_fill_leaves_no_partial_output_and_a_rerun_completes(home, flows, model_dir, tmp_path):
     import signal
     import subprocess
     import sys
@@ -257,10 +263,7 @@ def test_a_killed_bulk_fill_leaves_no_partial_output_and_a_rerun_completes(home,
     inbox.mkdir()
     for i in range(12):
         shutil.copy(SAMPLES / "02_05.c3d", inbox / f"take{i:02d}.c3d")
-    model = tmp_path / "model"
-    from mocap_fill.cli import main
-
-    assert main(["train", str(SAMPLES / "85_02.c3d"), "--out", str(model)]) == 0
+    model = model_dir
     command = [
         sys.executable,
         "-m",
@@ -297,7 +300,8 @@ def test_a_killed_bulk_fill_leaves_no_partial_output_and_a_rerun_completes(home,
     assert len(list(outbox.glob("*.fill.json"))) == 12
 
 
-def test_bulk_fill_runs_on_an_existing_dask_cluster(home, flows, tmp_path):
+@pytest.mark.slow
+def test_bulk_fill_runs_on_an_existing_dask_cluster(home, flows, model_dir, tmp_path):
     """The same flow, mapped over a Dask scheduler at a tcp:// address (a local cluster here)."""
     from distributed import LocalCluster
     from prefect_dask import DaskTaskRunner
@@ -306,10 +310,7 @@ def test_bulk_fill_runs_on_an_existing_dask_cluster(home, flows, tmp_path):
     inbox.mkdir()
     for name in ("85_02.c3d", "cmu_dribble_shoot_basketball.c3d"):
         shutil.copy(SAMPLES / name, inbox / name)
-    model = tmp_path / "model"
-    from mocap_fill.cli import main
-
-    assert main(["train", str(SAMPLES / "02_05.c3d"), "--out", str(model)]) == 0
+    model = model_dir
     with LocalCluster(
         n_workers=1, threads_per_worker=2, processes=False, protocol="tcp", dashboard_address=None
     ) as cluster:
@@ -320,6 +321,7 @@ def test_bulk_fill_runs_on_an_existing_dask_cluster(home, flows, tmp_path):
     assert (outbox / "85_02.fill.json").is_file() and (outbox / "cmu_dribble_shoot_basketball.parquet").is_file()
 
 
+@pytest.mark.slow
 def test_train_run_has_the_report_figures(home, flows, trained):
     import mlflow
 
@@ -333,6 +335,7 @@ def test_train_run_has_the_report_figures(home, flows, trained):
     } <= artifacts
 
 
+@pytest.mark.slow
 def test_retrain_with_a_new_subject_registers_and_compares(home, flows, trained, tmp_path):
     import mlflow
 
@@ -340,17 +343,21 @@ def test_retrain_with_a_new_subject_registers_and_compares(home, flows, trained,
     inbox.mkdir()
     shutil.copy(SAMPLES / "85_02.c3d", inbox / "new_subject_take.c3d")
     before = _result_files(home)
-    summary = flows.retrain_flow(str(inbox), [str(SAMPLE_MANIFEST)], str(home / "store"), subject="new-subject")
+    summary = flows.retrain_flow(
+        str(inbox), [str(SAMPLE_MANIFEST)], str(home / "store"), subject="new-subject", methods=EVALUATED
+    )
     # only the new take is segmented (one new cached result), and the forest is retrained (one);
     # the champion's score is a third unless an earlier test already scored it on these takes
     assert len(_result_files(home) - before) in (2, 3)
-    assert summary["alias"] in ("champion", "challenger") and summary["champion_score"] is not None
+    assert summary["champion_score"] is not None
+    assert summary["alias"] == ("champion" if summary["score"] < summary["champion_score"] else "challenger")
     run = mlflow.get_run(summary["run_id"])
     assert int(run.data.params["train_takes"]) == 3  # the two sample training takes and the new one
     stored = home / "store" / "dataset=inbox_manifest" / "subject=new-subject" / "new_subject_take.parquet"
     assert stored.is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (SHARED / "gait_pig").is_dir(), reason="../shared/data/gait_pig is not present")
 def test_each_marker_set_has_its_champion_and_takes_go_to_their_own(home, flows, trained, tmp_path):
     """Training on the gait manifest crowns a pig59 champion beside the cmu41 one; a bulk fill
@@ -362,7 +369,7 @@ def test_each_marker_set_has_its_champion_and_takes_go_to_their_own(home, flows,
     train = [e for e in gait.entries if e.split == "train"][:4]
     test = [e for e in gait.entries if e.split == "test"][:1]
     small = write_manifest(tmp_path / "gait_small.csv", train + test, gait.data_root)
-    summary = flows.train_flow([str(small)], str(home / "store"), missing=[5], seeds=[0])
+    summary = flows.train_flow([str(small)], str(home / "store"), missing=[5], seeds=[0], methods=EVALUATED)
     assert summary["registered_model"] == "mocap-fill-pig59" and summary["alias"] == "champion"
     inbox, outbox = tmp_path / "inbox", tmp_path / "outbox"
     inbox.mkdir()

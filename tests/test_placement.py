@@ -22,6 +22,7 @@ def _hidden_whole_take(take, label):
     return removed & take.observed
 
 
+@pytest.mark.slow
 def test_learnt_placement_of_never_seen_markers_beats_the_trained_global_pca(training_takes, liu_model, held_out):
     """Subject 85 is in no training take; each marker in turn is missing for the whole take."""
     placements = fit_placements(training_takes)
@@ -41,6 +42,7 @@ def test_learnt_placement_of_never_seen_markers_beats_the_trained_global_pca(tra
     assert ours < 0.5 * theirs, (ours, theirs)
 
 
+@pytest.mark.slow
 def test_adaptive_places_a_never_seen_marker_better_with_the_learnt_placement(liu_model, held_out):
     removed = _hidden_whole_take(held_out, "LWRB")
     gapped = held_out.with_missing(removed)

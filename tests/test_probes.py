@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from mocap_core.evaluation.protocol import single_gaps, window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
@@ -60,6 +61,7 @@ def test_a_never_seen_marker_is_stood_for_by_its_nearest_seen_one(liu_model_smal
     assert np.array_equal(hidden[:, proxies[0]], observed[:, proxies[0]])
 
 
+@pytest.mark.slow
 def test_gap_probes_help_single_two_second_gaps_on_a_held_out_subject(liu_model, held_out):
     """85_02's 2-s gaps fall on movements where the estimators rank otherwise than at other
     times of the take; probes at the same frames see that (LOSO: cmu41 22.8 -> 18.1 mm when they came

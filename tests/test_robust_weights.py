@@ -1,6 +1,7 @@
 """Robust per-gap weights: a member far off over one real gap loses its weight there."""
 
 import numpy as np
+import pytest
 
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
@@ -30,6 +31,7 @@ def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():
     np.testing.assert_array_equal(without_gaps[0], plain[0])
 
 
+@pytest.mark.slow
 def test_robust_gap_weights_help_on_a_held_out_subject(liu_model, held_out):
     """LOSO seed 0, cmu41 N=5-20: 16.8/19.1/21.8/38.9/52.4 -> 16.4/18.4/20.9/37.6/51.3 mm (session 10); here
     on 85_02 at N=10 and 20 the errors fall by 1.9 % together since the border offsets (session 13; 8 and 5 %

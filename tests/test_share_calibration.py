@@ -2,6 +2,7 @@
 (kernels.calibration.share_scale, ``calibration="shares"``)."""
 
 import numpy as np
+import pytest
 
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.adaptive import AdaptiveFiller
@@ -33,6 +34,7 @@ def test_too_few_errors_leave_the_std_alone():
     assert share_scale(np.concatenate([z, [np.nan, np.inf]])) == 1.0
 
 
+@pytest.mark.slow
 def test_matched_shares_bring_held_out_coverage_closer_to_68_and_95(liu_model, cmu_takes):
     """Subject 85 is in no training take; pooled over its two takes at N = 5, 8, 10, shares
     within 1 / 2 std: geometric 76.2 / 94.5, shares 69.7 / 91.6 (summed deviation 8.7 -> 5.0).

@@ -32,6 +32,7 @@ def test_a_training_take_is_most_like_itself_and_then_its_subjects_other_take(tr
     assert weights.max() == 1.0 and np.sort(weights)[-3] < 0.1  # other subjects weigh little
 
 
+@pytest.mark.slow
 def test_similar_takes_place_never_seen_markers_better_than_the_mean_of_all(cmu_takes, placements):
     """Subject 85 is in no training take; every marker in turn is missing for the whole take
     (measured: 45.7 -> 44.2 mm on 85_02, 49.1 -> 47.2 on 85_12)."""

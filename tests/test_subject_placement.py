@@ -41,6 +41,7 @@ def halves(sample_takes):
     return take.with_positions(take.positions[:400]), take.with_positions(take.positions[400:])
 
 
+@pytest.mark.slow
 def test_the_subjects_own_takes_place_a_never_seen_marker_better(liu_model_small, halves):
     """Measured: RFHD 24.4 -> 7.4 mm, LKNE 46.7 -> 28.4, RHEE 33.6 -> 13.5 (0.52x pooled)."""
     other, filled = halves
@@ -78,6 +79,7 @@ def test_for_subject_refuses_takes_it_cannot_use(liu_model_small, sample_takes):
         AdaptiveFiller().for_subject([take])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (SHARED / "cmu41").is_dir(), reason="needs ../shared/data")
 def test_another_real_take_of_the_subject_places_markers_better(liu_model, held_out):
     """85_12 filled with subject 85's other take, 85_02, as its subject take (measured: LWRB
@@ -89,13 +91,7 @@ def test_another_real_take_of_the_subject_places_markers_better(liu_model, held_
     assert errors["subject"] < 0.7**2 * errors["trained"], errors
 
 
-@pytest.fixture(scope="module")
-def model_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("model")
-    assert main(["train", str(SAMPLES / "02_05.c3d"), "--out", str(out), "--seed", "1"]) == 0
-    return out
-
-
+@pytest.mark.slow
 def test_cli_fills_with_a_subject_take(model_dir, tmp_path):
     """85_02 with RFHD never seen, and its first 400 frames as the subject's other take (the
     plumbing: the honest split is the in-process test above)."""

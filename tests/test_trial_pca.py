@@ -49,6 +49,7 @@ def test_paper_strategies_fill_two_second_gaps(take, strategy, share):
     assert ours < share * linear, (ours, linear)
 
 
+@pytest.mark.slow
 def test_no_complete_frame_uses_the_extension(take):
     mask = window_gaps(take.n_frames, take.n_markers, 10, round(take.frame_rate), seed=0) & take.observed
     assert not take.with_missing(mask).observed.all(axis=1).any()  # the paper's own protocol: none complete
@@ -71,6 +72,7 @@ def test_unknown_strategy_is_refused(take):
         TrialPCAFiller(strategy="R3").fill(take)
 
 
+@pytest.mark.slow
 def test_extension_without_far_coordinates_keeps_its_accuracy(take):
     """fallback_min_weight (the adaptive filler's take-PCA member: 0.01) leaves out coordinates
     whose distance weight is below it; the peer itself keeps them all (0)."""

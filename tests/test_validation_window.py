@@ -18,6 +18,7 @@ def test_validation_rows_thin_out_a_longer_take():
         validation_rows(5000, 50)
 
 
+@pytest.mark.slow
 def test_a_budget_as_long_as_the_take_changes_nothing(liu_model_small, sample_takes):
     take = next(iter(sample_takes.values()))
     gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 8, 120, 0) & take.observed)
@@ -27,6 +28,7 @@ def test_a_budget_as_long_as_the_take_changes_nothing(liu_model_small, sample_ta
     np.testing.assert_array_equal(budget.std_mm, default.std_mm)
 
 
+@pytest.mark.slow
 def test_thinned_validation_of_a_long_take_keeps_its_accuracy(liu_model, cmu_takes):
     """85_12 (4,499 frames, subject 85 held out of training): validating on every third frame
     (1,500 frames) costs at most 3 % RMSE under the protocol at N = 10."""
@@ -44,6 +46,7 @@ def test_thinned_validation_of_a_long_take_keeps_its_accuracy(liu_model, cmu_tak
     assert rmse[1500] <= 1.03 * rmse[None], rmse
 
 
+@pytest.mark.slow
 def test_thinned_validation_still_models_a_marker_the_take_never_shows(liu_model, cmu_takes):
     """The never-seen marker's proxy validation runs on the same frames: RTHI hidden for the
     whole of 85_12 is still filled everywhere, with a finite std, within 1.1x the default's RMSE."""

@@ -54,6 +54,7 @@ def test_cmu_takes_keep_their_41_markers():
         assert marker_labels(path) == list(CMU41.labels) or set(marker_labels(path)) == set(CMU41.labels)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not GAIT.is_dir(), reason="../shared/data/gait_pig is not present")
 def test_plug_in_gait_takes_infer_exactly_the_59_markers():
     for path in sorted(GAIT.glob("*.c3d")):
