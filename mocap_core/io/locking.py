@@ -2,8 +2,8 @@
 into the same folder at once, and the leftovers of a killed one can be removed safely.
 
 The lock is ``filelock``'s native lock (``flock`` on Unix) on a file in the folder: the kernel
-drops it when the holder exits or crashes, so a dead job never blocks the next one, and any
-process that sees the folder (another user, another machine on a shared disk) is excluded.
+drops it when the holder exits or crashes, so a dead job never blocks the next one; and it
+lives in the folder itself, so it excludes any job writing there, whichever user runs it.
 The holder removes the file before it lets go, so no lock file is left behind. A waiter that
 then locks the removed file sees that it is no longer the folder's and tries again on a new one.
 """
