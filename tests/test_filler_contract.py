@@ -27,15 +27,24 @@ def _filler(method, model):
     return build_filler(method, model if method in MODEL_METHODS else None)
 
 
+class _Fills(dict):
+    """Per method, filled on first use (a filler that fails fails only its own checks): the filler,
+    the take's positions before its fill, and the fill."""
+
+    def __init__(self, gapped, model):
+        super().__init__()
+        self.gapped, self.model = gapped, model
+
+    def __missing__(self, method):
+        filler = _filler(method, self.model)
+        before = self.gapped.positions.copy()
+        self[method] = filler, before, filler.fill(self.gapped)
+        return self[method]
+
+
 @pytest.fixture(scope="module")
 def filled(gapped, liu_model_small):
-    """Per method: the filler, the take's positions before its fill, and the fill."""
-    out = {}
-    for method in METHODS:
-        filler = _filler(method, liu_model_small)
-        before = gapped.positions.copy()
-        out[method] = filler, before, filler.fill(gapped)
-    return out
+    return _Fills(gapped, liu_model_small)
 
 
 @pytest.mark.parametrize("method", METHODS)
