@@ -33,9 +33,8 @@ def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():
 
 @pytest.mark.slow
 def test_robust_gap_weights_help_on_a_held_out_subject(liu_model, held_out):
-    """LOSO seed 0, cmu41 N=5-20: 16.8/19.1/21.8/38.9/52.4 -> 16.4/18.4/20.9/37.6/51.3 mm (session 10); here
-    on 85_02 at N=10 and 20 the errors fall by 1.9 % together since the border offsets (session 13; 8 and 5 %
-    before them, which take off part of what a member far from the others got wrong)."""
+    """On 85_02 at N=10 and 20 the robust gap weights lower the pooled error (1.9 % with the border offsets on,
+    which take off part of what a member far from the others gets wrong); the ablation measures them on LOSO."""
     squares = {True: 0.0, False: 0.0}
     for n_missing in (10, 20):
         removed = window_gaps(held_out.n_frames, held_out.n_markers, n_missing, 120, 0) & held_out.observed
