@@ -10,14 +10,18 @@ import numpy as np
 from mocap_core.io.c3d_checks import C3DError, check_consistent, check_coordinates, memory_cap
 from mocap_core.io.c3d_labels import match_points, subject_prefix, subjects_of
 from mocap_core.io.c3d_points import ezc3d_like, read_block, write_long
-from mocap_core.io.c3d_precheck import MAX_HEADER_FRAMES, C3DFormatError, C3DLayout, read_layout
+from mocap_core.io.c3d_precheck import (
+    MAX_HEADER_FRAMES,
+    MODEL_OUTPUT_PARAMETERS,
+    C3DFormatError,
+    C3DLayout,
+    read_layout,
+)
 from mocap_core.io.files import atomic_write, file_sha256
 from mocap_core.io.virtual_points import scalar_points, virtual_labels
 from mocap_core.markerset import MarkerSet, canonical_label, is_unlabelled
 from mocap_core.take import Take
 
-# Points that hold model outputs rather than markers are listed in these POINT parameters.
-_MODEL_OUTPUT_PARAMETERS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
 _UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "dm": 100.0, "in": 25.4}
 # A read may grow the process by at most this much: a corrupt file that asks ezc3d for
 # more fails with an allocation error instead of exhausting the machine.
@@ -83,14 +87,17 @@ def point_labels(c3d) -> list[str]:
 
 def _model_output_labels(c3d) -> set[str]:
     names: set[str] = set()
-    for group in _MODEL_OUTPUT_PARAMETERS:
+    for group in MODEL_OUTPUT_PARAMETERS:
         names.update(canonical_label(x) for x in (_param(c3d, "POINT", group, []) or []))
     return names
 
 
 def marker_labels(path: str | Path) -> list[str]:
     """Canonical labels of the file's marker points (no model outputs, no unlabelled points)."""
-    return _marker_labels(_open(Path(path)))
+    path = Path(path)
+    layout = _layout(path)
+    check_consistent(path, layout)
+    return _marker_labels(_open(path, layout))
 
 
 def _marker_labels(c3d, subject: str | None = None) -> list[str]:

@@ -43,8 +43,25 @@ def memory_cap(headroom: int):
         resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
+def _word(values: np.ndarray | None) -> int | None:
+    """The first value of an integer parameter as the unsigned 16-bit word the standard stores."""
+    if values is None or not len(values) or not np.isfinite(float(values[0])):
+        return None
+    return int(values[0]) if values.dtype.kind == "f" else int(np.uint16(values[0]))
+
+
+def _field(values: np.ndarray | None) -> int | None:
+    """TRIAL:ACTUAL_START_FIELD / END_FIELD: two 16-bit words, low first."""
+    if values is None or len(values) < 2 or values.dtype.kind == "f":
+        return None
+    return int(np.uint16(values[0])) + 65536 * int(np.uint16(values[1]))
+
+
 def check_consistent(path: Path, layout: C3DLayout) -> None:
-    """Refuse files whose header and parameters disagree about the data (before ezc3d reads it)."""
+    """Refuse files whose header and parameters disagree about the data (before ezc3d reads it),
+    whatever the data format: where the data start, how many points and frames, the frame range,
+    the scale factor, the rates and the analog sample counts."""
+    _check_data_start(path, layout)
     frames = layout.param("POINT", "FRAMES")
     if layout.header_last < MAX_HEADER_FRAMES and frames is not None and len(frames):
         declared = int(frames[0]) if frames.dtype.kind == "f" else int(np.uint16(frames[0]))
@@ -62,6 +79,57 @@ def check_consistent(path: Path, layout: C3DLayout) -> None:
             not layout.is_float and abs(value - layout.scale) > 1e-4 * abs(layout.scale)
         ):
             raise C3DError(f"{path}: POINT:SCALE {value:g} disagrees with the header's scale factor {layout.scale:g}")
+    _check_frame_range(path, layout)
+    _check_rates(path, layout)
+
+
+def _check_data_start(path: Path, layout: C3DLayout) -> None:
+    if layout.data_start <= layout.parameter_block:
+        raise C3DError(
+            f"{path}: corrupt header (the data start at block {layout.data_start}, which is not after the "
+            f"parameter section at block {layout.parameter_block})"
+        )
+    declared = _word(layout.param("POINT", "DATA_START"))
+    if declared and declared != layout.data_start:  # 0: not filled in by some writers
+        raise C3DError(
+            f"{path}: truncated or corrupt header (the data start at block {layout.data_start} by the header, "
+            f"at block {declared} by POINT:DATA_START)"
+        )
+
+
+def _check_frame_range(path: Path, layout: C3DLayout) -> None:
+    if layout.header_last >= MAX_HEADER_FRAMES:
+        return  # a long take: the range lives in TRIAL only
+    first = _field(layout.param("TRIAL", "ACTUAL_START_FIELD"))
+    last = _field(layout.param("TRIAL", "ACTUAL_END_FIELD"))
+    if first and last and (first, last) != (layout.header_first, layout.header_last):
+        raise C3DError(
+            f"{path}: corrupt header or parameter section (frames {layout.header_first}-{layout.header_last} "
+            f"by the header, {first}-{last} by TRIAL:ACTUAL_START_FIELD/END_FIELD)"
+        )
+
+
+def _check_rates(path: Path, layout: C3DLayout) -> None:
+    rate = layout.param("POINT", "RATE")
+    point_rate = float(rate[0]) if rate is not None and len(rate) and rate.dtype.kind == "f" else None
+    if point_rate and np.isfinite(point_rate) and not np.isclose(point_rate, layout.rate, rtol=1e-4):
+        raise C3DError(f"{path}: the header's frame rate {layout.rate:g} Hz disagrees with POINT:RATE {point_rate:g}")
+    channels = _word(layout.param("ANALOG", "USED"))
+    if not layout.analog_per_frame or not channels:
+        return
+    if layout.analog_per_channel and layout.analog_per_channel * channels != layout.analog_per_frame:
+        raise C3DError(
+            f"{path}: corrupt header ({layout.analog_per_frame} analog samples per frame, but "
+            f"{layout.analog_per_channel} per channel for ANALOG:USED {channels} channels)"
+        )
+    analog = layout.param("ANALOG", "RATE")
+    analog_rate = float(analog[0]) if analog is not None and len(analog) and analog.dtype.kind == "f" else None
+    expected = layout.rate * layout.analog_per_frame / channels
+    if analog_rate and np.isfinite(analog_rate) and not np.isclose(analog_rate, expected, rtol=1e-3):
+        raise C3DError(
+            f"{path}: ANALOG:RATE {analog_rate:g} Hz disagrees with the header "
+            f"({layout.analog_per_frame // channels} samples per frame at {layout.rate:g} Hz)"
+        )
 
 
 def check_coordinates(path: Path, positions: np.ndarray, what: str = "holds") -> None:

@@ -23,6 +23,8 @@ BLOCK = 512
 MAX_HEADER_FRAMES = 65535
 _PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
 _TYPES = {-1: 1, 1: 1, 2: 2, 4: 4}  # parameter type -> bytes per element
+# Points that hold model outputs rather than markers are listed in these POINT parameters.
+MODEL_OUTPUT_PARAMETERS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
 
 
 class C3DFormatError(ValueError):
@@ -65,6 +67,7 @@ class C3DLayout:
     parameter_block: int
     rate: float
     parameters: dict[tuple[str, str], Parameter] = field(default_factory=dict)
+    analog_per_channel: int = 0  # header word 10: analog samples per channel per frame
 
     def param(self, group: str, name: str) -> np.ndarray | None:
         p = self.parameters.get((group, name))
@@ -151,7 +154,41 @@ def _walk_parameters(path: Path, section: bytes, processor: int) -> dict[tuple[s
     out: dict[tuple[str, str], Parameter] = {}
     for group_id, name, parameter in records:
         out.setdefault((groups.get(group_id, f"#{group_id}"), name), parameter)
+    _check_kinds(path, out)
     return out
+
+
+# Parameters the reader and writer use, by kind: text must be stored as characters, numbers as
+# integers or floats. A flipped type byte would otherwise turn labels into numbers or units into bytes.
+_TEXT = {"LABELS", "DESCRIPTIONS", "UNITS", *MODEL_OUTPUT_PARAMETERS}
+_NUMBERS = {
+    "POINT": ("USED", "FRAMES", "SCALE", "RATE", "DATA_START", "LONG_FRAMES"),
+    "ANALOG": ("USED", "SCALE", "OFFSET", "GEN_SCALE", "RATE"),
+    "TRIAL": ("ACTUAL_START_FIELD", "ACTUAL_END_FIELD"),
+}
+
+
+def _is_text_name(name: str) -> bool:
+    """LABELS, LABELS2, DESCRIPTIONS3, UNITS, ANGLES, ... (the standard's extensions are numbered)."""
+    return name.rstrip("0123456789") in _TEXT
+
+
+def _check_kinds(path: Path, parameters: dict[tuple[str, str], Parameter]) -> None:
+    for (group, name), parameter in parameters.items():
+        if group not in ("POINT", "ANALOG"):
+            continue
+        if _is_text_name(name) and parameter.type != -1:
+            raise C3DFormatError(
+                f"{path}: corrupt parameter section ({group}:{name} should be text, it is stored as type "
+                f"{parameter.type})"
+            )
+    for group, names in _NUMBERS.items():
+        for name in names:
+            parameter = parameters.get((group, name))
+            if parameter is not None and parameter.type == -1:
+                raise C3DFormatError(
+                    f"{path}: corrupt parameter section ({group}:{name} should be a number, it is stored as text)"
+                )
 
 
 def read_layout(path: str | Path) -> C3DLayout:
@@ -189,7 +226,17 @@ def read_layout(path: str | Path) -> C3DLayout:
     raw_rate = head[20:24]
     rate = float(dec_to_ieee(raw_rate)[0]) if processor == 85 else struct.unpack("<f", raw_rate)[0]
     layout = C3DLayout(
-        processor, words[0], words[1], words[2], words[3], scale, words[7], parameter_block, rate, parameters
+        processor,
+        words[0],
+        words[1],
+        words[2],
+        words[3],
+        scale,
+        words[7],
+        parameter_block,
+        rate,
+        parameters,
+        analog_per_channel=struct.unpack_from("<H", head, 18)[0],
     )
     if not math.isfinite(scale) or scale == 0:
         raise C3DFormatError(f"{path}: corrupt header (scale factor {scale})")
