@@ -52,16 +52,23 @@ def test_written_c3d_opens_in_py_c3d_and_ezc3d_alike(source, tmp_path):
     target = tmp_path / source.name
     write_filled_c3d(source, take.with_positions(moved), target)
 
+    try:
+        py_source = _py_c3d(source)
+    except (KeyError, ValueError, AssertionError) as exc:  # the parameters are written as read
+        pytest.skip(f"py-c3d cannot read the source either: {exc}")
     py = _py_c3d(target)
     before, after = ezc3d.c3d(str(source)), ezc3d.c3d(str(target))
     n_points = int(after["header"]["points"]["size"])
-    assert py["frame_count"] == len(py["points"]) == take.n_frames == after["data"]["points"].shape[2]
+    assert py["frame_count"] == py_source["frame_count"]  # py-c3d counts ktk_walkingOptiTrack's frames from 1
+    py["points"] = py["points"][: take.n_frames]  # and then reads a frame of the block's padding
+    assert len(py["points"]) == take.n_frames == after["data"]["points"].shape[2]
     labels = _strings(before["parameters"], "POINT", "LABELS")[:n_points]
     assert py["labels"][: len(labels)] == labels == _strings(after["parameters"], "POINT", "LABELS")[:n_points]
     assert py["rate"] == pytest.approx(take.frame_rate) == after["header"]["points"]["frame_rate"]
-    assert py["first_frame"] == take.first_frame + 1 == after["header"]["points"]["first_frame"] + 1
+    assert py["first_frame"] == py_source["first_frame"]
+    assert after["header"]["points"]["first_frame"] == before["header"]["points"]["first_frame"] == take.first_frame
     units = (_strings(before["parameters"], "POINT", "UNITS") or [""])[0]
-    assert py["units"] == units
+    assert py["units"].rstrip(" \0") == units
 
     # Coordinates and validity: py-c3d's view of the file is the take, marker by marker.
     xyz, valid = py["points"][:, :, :3], py["points"][:, :, 3] >= 0
@@ -77,9 +84,10 @@ def test_written_c3d_opens_in_py_c3d_and_ezc3d_alike(source, tmp_path):
 
     # Analog channels: the same labels and samples in both readers, and as in the source.
     analog = np.asarray(before["data"]["analogs"])[0]  # (channels, samples)
-    assert py["analog_labels"] == _strings(before["parameters"], "ANALOG", "LABELS")[: analog.shape[0]]
+    channels = analog.shape[0]
+    assert py["analog_labels"][:channels] == _strings(before["parameters"], "ANALOG", "LABELS")[:channels]
     if analog.shape[0]:
-        samples = np.transpose(py["analogs"], (1, 0, 2)).reshape(analog.shape[0], -1)
+        samples = np.transpose(py["analogs"][: take.n_frames], (1, 0, 2)).reshape(analog.shape[0], -1)
         np.testing.assert_allclose(samples, analog, rtol=1e-4, atol=1e-4)
         np.testing.assert_allclose(np.asarray(after["data"]["analogs"])[0], analog, rtol=1e-5, atol=1e-5)
 

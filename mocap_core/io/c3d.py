@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -222,74 +221,37 @@ def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None)
 def write_filled_c3d(source: str | Path, take: Take, target: str | Path, subject: str | None = None) -> None:
     """Copy ``source`` to ``target`` with the take's marker positions written in.
 
-    Same frames, rate, labels and label order; every other point, parameter and analog
-    channel is kept. Samples present in ``take`` become valid (residual 0 where they were
-    invalid); samples still missing stay invalid. The header's scale factor and POINT:SCALE
-    are written equal (float data), and no non-finite or absurd coordinate is ever written.
+    The header and the parameter section are copied as stored, so every parameter (analog
+    scales, offsets, units, labels, descriptions, groups of other programs) is kept; only the
+    scale factor (header and POINT:SCALE) is made negative, as the data block is written as
+    floats. Every other point keeps its values and residuals and the analog samples are copied
+    as stored. Samples present in ``take`` become valid (residual 0 where they were invalid);
+    samples still missing stay invalid. No non-finite or absurd coordinate of the take is written.
     """
     source, target = Path(source), Path(target)
     if target.resolve() == source.resolve():
         raise C3DError(f"{target}: refusing to write over the input file")
     check_coordinates(source, take.positions, "the filled take has")
-    c3d, layout, _positions, (xyz, residuals, analogs) = _load(source)
+    c3d, layout, _positions, _data = _load(source)
     raw = point_labels(c3d)
     subjects = subjects_of(raw, take.marker_set)
     if subject is None and len(subjects) > 1:
         raise C3DError(f"{source}: holds {len(subjects)} subjects ({', '.join(subjects)}); name the one to write")
-    if xyz.shape[2] != take.n_frames:
-        raise C3DError(f"{source}: has {xyz.shape[2]} frames, the take has {take.n_frames}")
-    points = np.asarray(c3d["data"]["points"], dtype=np.float64).copy() if analogs is None else xyz
+    if layout.n_frames != take.n_frames:
+        raise C3DError(f"{source}: has {layout.n_frames} frames, the take has {take.n_frames}")
+    try:
+        points, words, analogs = read_block(source, layout)  # the data block as stored
+    except ValueError as exc:
+        raise C3DError(f"{source}: cannot be read again for writing ({exc})") from None
     scale = _units_scale(c3d, source)
     matched = match_points(raw, take.marker_set, subject)
     columns, indices = list(matched), list(matched.values())
     values = np.transpose(take.positions[:, columns], (2, 1, 0)) / scale  # (3, markers, frames), file units
     present = ~np.isnan(values[0])
-    old = residuals[indices]
-    points[:3, indices] = values  # NaN where still missing
-    residuals[indices] = np.where(present, np.where((old < 0) | np.isnan(old), 0.0, old), -1.0)
-    if analogs is not None:
-        np.copyto(points, 0.0, where=residuals[None] < 0)  # invalid samples are written as zeros
-        atomic_write(target, lambda tmp: write_long(source, layout, points, residuals, analogs, tmp))
-        return
-    c3d["data"]["points"] = points
-    c3d["data"]["meta_points"]["residuals"] = residuals[None]
-    _make_writable(c3d, points.shape[1], np.asarray(c3d["data"]["analogs"]).shape[1])
-    point_scale = -abs(float(layout.scale)) if layout.points else -1.0
-    _set_point_scale(c3d, point_scale)
+    old = words[indices]
+    points[:3, indices] = np.where(present, values, 0.0)  # invalid samples are written as zeros
+    words[indices] = np.where(present, np.where((old < 0) | np.isnan(old), 0.0, old), -1.0)
     try:
-        atomic_write(target, lambda tmp: (c3d.write(str(tmp)), _patch_header_scale(tmp, point_scale)))
-    except (RuntimeError, ValueError, TypeError) as exc:
-        reason = str(exc).splitlines()[0].strip() if str(exc) else type(exc).__name__
-        raise C3DError(f"{source}: the filled take cannot be written as C3D ({reason})") from exc
-
-
-def _set_point_scale(c3d, value: float) -> None:
-    params = c3d["parameters"]["POINT"]
-    if "SCALE" in params:
-        params["SCALE"]["value"] = np.array([value])
-    else:
-        c3d.add_parameter("POINT", "SCALE", [value])
-
-
-def _patch_header_scale(path, value: float) -> None:
-    """ezc3d writes -1.0 as the header's scale factor whatever POINT:SCALE says (floats, Intel)."""
-    with open(path, "r+b") as handle:
-        handle.seek(12)
-        handle.write(struct.pack("<f", value))
-
-
-def _make_writable(c3d, n_points: int, n_analogs: int) -> None:
-    """Repairs that ezc3d's writer needs and many vendors' files lack: label and description
-    lists as long as the data they name (cut or padded) and descriptions in plain ASCII.
-    Labels that name data are kept as they are."""
-    for group, count in (("POINT", n_points), ("ANALOG", n_analogs)):
-        params = c3d["parameters"].get(group, {})
-        for name, filler in (("LABELS", "unnamed"), ("DESCRIPTIONS", "")):
-            if name not in params:
-                continue
-            values = [str(v) for v in (params[name]["value"] or [])]
-            if len(values) != count and not any(k.startswith(f"{name}2") for k in params):
-                values = values[:count] + [f"{filler}{i}" if filler else "" for i in range(len(values), count)]
-            if name == "DESCRIPTIONS":
-                values = [v.encode("ascii", "replace").decode("ascii") for v in values]
-            params[name]["value"] = values
+        atomic_write(target, lambda tmp: write_long(source, layout, points, words, analogs, tmp))
+    except (ValueError, TypeError) as exc:
+        raise C3DError(f"{source}: the filled take cannot be written as C3D ({exc})") from exc
