@@ -48,7 +48,7 @@ class Mutant:
     data: bytes
 
 
-def _parameter_offsets(data: bytes, source: Path) -> list[tuple[int, int]]:
+def _parameter_offsets(source: Path) -> list[tuple[int, int]]:
     """(offset of the dimension count, number of dimensions) of every parameter of ``source``."""
     layout = read_layout(source)
     section = (layout.parameter_block - 1) * BLOCK
@@ -61,7 +61,7 @@ def mutants(n: int, seed: int = SEED, sources: list[Path] | None = None) -> list
     present = [p for p in (sources or SOURCES) if p.is_file()]
     originals = {p: p.read_bytes() for p in present}
     layouts = {p: read_layout(p) for p in present}
-    dims = {p: _parameter_offsets(originals[p], p) for p in present}
+    dims = {p: _parameter_offsets(p) for p in present}
     kinds = ("flip-header", "flip-parameters", "flip-data", "truncate", "zero-block", "header-word", "header-float")
     kinds += ("parameter-dims",)
     out: list[Mutant] = []
@@ -141,7 +141,7 @@ def check_mutant(mutant: Mutant, folder: Path) -> tuple[str, str]:
         if len(message) > 400:
             return "FAILED", f"a message of {len(message)} characters: {message[:300]!r}"
         return "refused", message[len(str(path)) + 2 :]
-    except Exception as exc:  # noqa: BLE001 - anything else is what the fuzz looks for
+    except Exception as exc:  # anything else is what the fuzz looks for
         return "FAILED", f"{type(exc).__name__}: {str(exc)[:300]}"
     observed = take.observed
     written = back.positions[observed]
