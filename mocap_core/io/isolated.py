@@ -10,6 +10,9 @@ and this package already imported), which is safe to use from threads (Prefect's
 unlike a plain ``fork`` of a threaded process. Measured on the 2-core test machine: about 6 ms
 per call for the child itself, 20-60 ms more per file than an in-process read (a fresh child reads
 with cold caches), against seconds for ``spawn``. Where forkserver is missing, spawn is used.
+Children die with the process that started them (Linux's parent-death signal; the forkserver
+itself ends when the caller does), and a writer child writes to a temporary name that the
+caller renames into place: a killed caller never gets an output renamed in after its death.
 Children do not re-run the caller's ``__main__`` (see isolated_process.py), so a calling
 script needs no ``if __name__ == "__main__":`` guard and its imports cost nothing per file.
 A daemonic caller (a Dask worker), which multiprocessing forbids children, gets the same
@@ -24,13 +27,14 @@ import pickle
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from mocap_core.io.c3d import C3DError, marker_labels, read_take, read_takes_by_subject, write_filled_c3d
-from mocap_core.io.isolated_process import process_class
+from mocap_core.io.isolated_process import die_with_parent, process_class
 from mocap_core.markerset import MarkerSet
 from mocap_core.take import Take
 
@@ -70,8 +74,9 @@ def _limit_address_space(headroom: int | None) -> None:
         pass
 
 
-def _child(conn, function: Callable, args: tuple, cwd: str, headroom: int | None) -> None:
+def _child(conn, function: Callable, args: tuple, cwd: str, headroom: int | None, parent: int | None = None) -> None:
     try:
+        die_with_parent(parent or os.getppid())  # a forkserver child: its parent is the forkserver
         os.chdir(cwd)  # the forkserver's working directory is the one it started in
         _limit_address_space(headroom)
         result = ("ok", function(*args))
@@ -125,7 +130,7 @@ def _in_forkserver(function: Callable, args: tuple, timeout_s: float, memory_cap
 def _in_subprocess(function: Callable, args: tuple, timeout_s: float, memory_cap: int | None):
     """The same in a fresh interpreter, for daemonic processes (Dask workers), which
     multiprocessing forbids to have children. Slower: the child imports everything."""
-    job = pickle.dumps((function, args, os.getcwd(), memory_cap))
+    job = pickle.dumps((function, args, os.getcwd(), memory_cap, os.getpid()))
     command = [sys.executable, "-c", "from mocap_core.io.isolated import _subprocess_main; _subprocess_main()"]
     try:
         done = subprocess.run(command, input=job, capture_output=True, timeout=timeout_s, check=False)
@@ -149,10 +154,10 @@ class _Pipe:
 
 
 def _subprocess_main() -> None:
-    function, args, cwd, memory_cap = pickle.loads(sys.stdin.buffer.read())
+    function, args, cwd, memory_cap, parent = pickle.loads(sys.stdin.buffer.read())
     answer = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)  # whatever the reader prints goes to stderr, not into the answer
-    _child(_Pipe(answer), function, args, cwd, memory_cap)
+    _child(_Pipe(answer), function, args, cwd, memory_cap, parent)
 
 
 def run_isolated(
@@ -215,15 +220,29 @@ def write_filled_c3d_isolated(
 ) -> None:
     """``write_filled_c3d`` in a child process (it re-reads ``source``, which may be damaged).
 
-    A child killed half-way leaves no partial output: its temporary file is removed here."""
+    The child writes a temporary file next to ``target`` and this process renames it into
+    place, so a child that outlives a killed caller never puts an output in place; a child
+    killed half-way leaves no partial output: its temporary files are removed here."""
+    source, target = Path(source), Path(target)
+    if target.resolve() == source.resolve():
+        raise C3DError(f"{target}: refusing to write over the input file")
+    target.parent.mkdir(parents=True, exist_ok=True)
     started = time.time()
+    suffix = f".part{target.suffix.lower()}"  # a name remove_stale_parts recognises
+    handle, name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=suffix, dir=target.parent)
+    os.close(handle)
+    staging = Path(name)
     try:
-        run_isolated(write_filled_c3d, (source, take, target, subject), source, timeout_s, memory_cap, "writer")
-    except C3DError:
-        target = Path(target)
-        for tmp in target.parent.glob(f".{target.stem}.*.part{target.suffix.lower()}"):
+        run_isolated(write_filled_c3d, (source, take, staging, subject), source, timeout_s, memory_cap, "writer")
+        os.replace(staging, target)
+    except BaseException:
+        for tmp in [
+            staging,
+            *target.parent.glob(f".{staging.stem}.*"),
+            *target.parent.glob(f".{target.stem}.*{suffix}"),
+        ]:
             try:
-                if tmp.stat().st_mtime >= started - 1:
+                if tmp == staging or tmp.stat().st_mtime >= started - 1:  # this call's, not older
                     tmp.unlink()
             except OSError:
                 pass

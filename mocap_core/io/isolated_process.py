@@ -9,13 +9,34 @@ from the preparation data; everything else is multiprocessing's own forkserver l
 
 This relies on the launch code of CPython 3.10-3.13; elsewhere ``process_class`` returns the
 context's ordinary Process (children then re-run ``__main__`` as multiprocessing normally does).
+
+``die_with_parent`` makes a child end when the process that started it ends, however it ends
+(``kill -9`` included): Linux's parent-death signal, set through ``prctl``.
 """
 
 from __future__ import annotations
 
+import ctypes
 import io
 import os
+import signal
 import sys
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int | None = None) -> None:
+    """Have the kernel kill this process (SIGKILL) when its parent ends; exit now if the parent
+    (``parent_pid``, when given) has already gone. A no-op where prctl is missing."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            return
+    if parent_pid is not None and os.getppid() != parent_pid:
+        os._exit(1)  # the parent died before the signal was armed
+
 
 _MAIN_KEYS = ("init_main_from_path", "init_main_from_name")
 
