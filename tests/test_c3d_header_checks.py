@@ -62,6 +62,7 @@ def test_fill_refuses_an_integer_file_with_a_moved_data_start(tmp_path, capsys, 
         (EB015_INT, {20: struct.pack("<f", 100.0)}, "POINT:RATE"),
         (EB015_INT, {18: struct.pack("<H", 8)}, "per channel"),
         (EB015_INT, {4: struct.pack("<H", 32)}, "analog"),
+        (EB015_REAL, {4: struct.pack("<H", 0)}, "no analog samples"),  # found by the fuzz: analogs read as points
     ],
 )
 def test_other_header_fields_of_integer_files_are_checked(tmp_path, source, edits, reason):

@@ -115,6 +115,13 @@ def _check_rates(path: Path, layout: C3DLayout) -> None:
     if point_rate and np.isfinite(point_rate) and not np.isclose(point_rate, layout.rate, rtol=1e-4):
         raise C3DError(f"{path}: the header's frame rate {layout.rate:g} Hz disagrees with POINT:RATE {point_rate:g}")
     channels = _word(layout.param("ANALOG", "USED"))
+    analog = layout.param("ANALOG", "RATE")
+    analog_rate = float(analog[0]) if analog is not None and len(analog) and analog.dtype.kind == "f" else None
+    if channels and analog_rate and not layout.analog_per_frame:
+        raise C3DError(
+            f"{path}: corrupt header (no analog samples per frame, but ANALOG:USED is {channels} channels "
+            f"at {analog_rate:g} Hz)"
+        )
     if not layout.analog_per_frame or not channels:
         return
     if layout.analog_per_channel and layout.analog_per_channel * channels != layout.analog_per_frame:
@@ -122,8 +129,6 @@ def _check_rates(path: Path, layout: C3DLayout) -> None:
             f"{path}: corrupt header ({layout.analog_per_frame} analog samples per frame, but "
             f"{layout.analog_per_channel} per channel for ANALOG:USED {channels} channels)"
         )
-    analog = layout.param("ANALOG", "RATE")
-    analog_rate = float(analog[0]) if analog is not None and len(analog) and analog.dtype.kind == "f" else None
     expected = layout.rate * layout.analog_per_frame / channels
     if analog_rate and np.isfinite(analog_rate) and not np.isclose(analog_rate, expected, rtol=1e-3):
         raise C3DError(
