@@ -13,6 +13,7 @@ from pathlib import Path
 
 from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from pipelines import settings
+from pipelines.server import prefect_server
 
 
 def _flows():
@@ -28,6 +29,11 @@ def _store(args) -> str:
 
 def run_pipeline(args: argparse.Namespace) -> int:
     settings.configure(args.home)
+    with prefect_server(os.environ["PREFECT_HOME"]):  # dies with this command, even on kill -9
+        return _run_step(args)
+
+
+def _run_step(args: argparse.Namespace) -> int:
     flows = _flows()
     params = parse_assignments(getattr(args, "param", None) or [])
     if args.step == "ingest":
@@ -55,9 +61,15 @@ def run_pipeline(args: argparse.Namespace) -> int:
     else:
         result = flows.retrain_flow(args.inbox, args.manifests, _store(args), params=params)
     print(json.dumps(result, indent=1, default=str))
-    if isinstance(result, list) and any(r.get("status") == "rejected" for r in result):
-        return 1
-    return 0
+    return exit_code(result)
+
+
+def exit_code(result) -> int:
+    """The rule ``fill`` follows too: 0 when every input was filled (or skipped, already done),
+    1 when any input was rejected; a usage error exits 2 (argparse)."""
+    if isinstance(result, dict):
+        return 1 if result.get("rejected") else 0
+    return 1 if isinstance(result, list) and any(r.get("status") == "rejected" for r in result) else 0
 
 
 def _wait_for(url: str, seconds: float) -> None:

@@ -52,7 +52,8 @@ def _get_context():
         if _context is None:
             if "forkserver" in multiprocessing.get_all_start_methods():
                 ctx = multiprocessing.get_context("forkserver")
-                ctx.set_forkserver_preload(["ezc3d", "mocap_core.io.isolated"])
+                # the guard ties the forkserver's life to this process's (parent-death signal)
+                ctx.set_forkserver_preload(["mocap_core.io.forkserver_guard", "ezc3d", "mocap_core.io.isolated"])
             else:
                 ctx = multiprocessing.get_context("spawn")
             _context = ctx
