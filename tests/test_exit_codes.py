@@ -43,7 +43,7 @@ def test_fill_exits_0_when_all_filled_1_when_any_rejected_2_on_usage(tmp_path, c
 
 def _pipeline_fill(home, inbox, outbox, model) -> list[str]:
     command = [sys.executable, "-m", "mocap_fill.cli", "pipeline", "fill", "--home", str(home)]
-    return command + ["--inbox", str(inbox), "--outbox", str(outbox), "--model", str(model)]
+    return [*command, "--inbox", str(inbox), "--outbox", str(outbox), "--model", str(model)]
 
 
 def _environment() -> dict:
