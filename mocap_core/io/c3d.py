@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -22,9 +25,33 @@ from mocap_core.markerset import MarkerSet, canonical_label, is_unlabelled
 from mocap_core.take import Take
 
 _UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "dm": 100.0, "in": 25.4}
+R = TypeVar("R")
 # A read may grow the process by at most this much: a corrupt file that asks ezc3d for
 # more fails with an allocation error instead of exhausting the machine.
 READ_MEMORY_HEADROOM = 3 * 2**30
+
+
+def _names_the_file(function: Callable[..., R]) -> Callable[..., R]:
+    """Any failure on a file becomes one C3DError line naming it: a damaged file can upset
+    the reader in ways no check foresaw (an index, a key, a type), which must not surface as
+    a bare message or a traceback, nor stop a batch."""
+
+    @functools.wraps(function)
+    def wrapper(path, *args, **kwargs):
+        try:
+            return function(path, *args, **kwargs)
+        except C3DError:
+            raise
+        except MemoryError:
+            raise C3DError(f"{path}: needs more memory than is available to read or write it") from None
+        except Exception as exc:
+            reason = str(exc).splitlines()[0].strip() if str(exc).strip() else ""
+            raise C3DError(
+                f"{path}: cannot be used, damaged or unexpected content ({type(exc).__name__}"
+                f"{': ' + reason[:200] if reason else ''})"
+            ) from exc
+
+    return wrapper
 
 
 def _layout(path: Path) -> C3DLayout:
@@ -91,6 +118,7 @@ def _model_output_labels(c3d) -> set[str]:
     return names
 
 
+@_names_the_file
 def marker_labels(path: str | Path) -> list[str]:
     """Canonical labels of the file's marker points (no model outputs, no unlabelled points)."""
     path = Path(path)
@@ -184,6 +212,7 @@ def _own_marker_set(path: Path, c3d, subject: str | None) -> MarkerSet:
     return MarkerSet(f"{path.stem}-{subject or 'points'}", labels)
 
 
+@_names_the_file
 def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     """Read a C3D file; markers are matched by canonical label (ignoring case), never by position.
 
@@ -202,6 +231,7 @@ def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     return _take(path, c3d, positions, marker_set, None, file_sha256(path))
 
 
+@_names_the_file
 def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None) -> dict[str, Take]:
     """One take per subject prefix of the file (``{"Alice": take, "Bob": take}``; ``{"": take}``
     for a file without prefixes). Write each back with ``write_filled_c3d(..., subject=name)``."""
@@ -218,6 +248,7 @@ def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None)
     return out
 
 
+@_names_the_file
 def write_filled_c3d(source: str | Path, take: Take, target: str | Path, subject: str | None = None) -> None:
     """Copy ``source`` to ``target`` with the take's marker positions written in.
 
