@@ -29,6 +29,8 @@ def _store(args) -> str:
 
 def run_pipeline(args: argparse.Namespace) -> int:
     settings.configure(args.home)
+    if not getattr(args, "debug", False):  # the command reports in one line; the runs' logs stay in the server
+        os.environ.setdefault("PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL", "CRITICAL")
     with prefect_server(os.environ["PREFECT_HOME"]):  # dies with this command, even on kill -9
         return _run_step(args)
 

@@ -56,7 +56,7 @@ def _alive(pids: set[int]) -> set[int]:
 def _kill_when(command: list[str], ready, timeout_s: float, cwd: Path) -> tuple[dict[int, str], set[int]]:
     """Start ``command``, wait until ``ready(command lines of its descendants)``, kill -9 the
     command alone (not its group: a crash of the command, not of its children); return
-    ({descendant seen: its command line}, those still alive 5 s later)."""
+    ({descendant seen: its command line}, those still alive 10 s later)."""
     env = os.environ | {"PYTHONPATH": str(ROOT)}
     job = subprocess.Popen(command, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     seen: dict[int, str] = {}
@@ -72,7 +72,7 @@ def _kill_when(command: list[str], ready, timeout_s: float, cwd: Path) -> tuple[
         assert time.monotonic() < deadline, "the children never appeared"
         os.kill(job.pid, signal.SIGKILL)
         job.wait()
-        end = time.monotonic() + 5
+        end = time.monotonic() + 10  # a forkserver still importing arms its signal when done
         while _alive(set(seen)) and time.monotonic() < end:
             time.sleep(0.1)
         return seen, _alive(set(seen))

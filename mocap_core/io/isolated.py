@@ -53,6 +53,7 @@ def _get_context():
             if "forkserver" in multiprocessing.get_all_start_methods():
                 ctx = multiprocessing.get_context("forkserver")
                 # the guard ties the forkserver's life to this process's (parent-death signal)
+                os.environ["MOCAP_FILL_FORKSERVER_PARENT"] = str(os.getpid())
                 ctx.set_forkserver_preload(["mocap_core.io.forkserver_guard", "ezc3d", "mocap_core.io.isolated"])
             else:
                 ctx = multiprocessing.get_context("spawn")
@@ -86,11 +87,16 @@ def _child(conn, function: Callable, args: tuple, cwd: str, headroom: int | None
     except BaseException as exc:
         result = ("error", exc)
     try:
-        conn.send(result)
-    except MemoryError:
-        conn.send(("memory", None))
-    except Exception as exc:  # an unpicklable exception or result
-        conn.send(("error", C3DError(f"{args[0]}: {type(exc).__name__}: {exc}".splitlines()[0])))
+        try:
+            conn.send(result)
+        except MemoryError:
+            conn.send(("memory", None))
+        except OSError:
+            raise
+        except Exception as exc:  # an unpicklable exception or result
+            conn.send(("error", C3DError(f"{args[0]}: {type(exc).__name__}: {exc}".splitlines()[0])))
+    except OSError:  # the caller has gone (killed): nobody to answer, nothing to print
+        os._exit(1)
     finally:
         conn.close()
 
