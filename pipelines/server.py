@@ -138,5 +138,15 @@ def prefect_server(prefect_home: str | Path, timeout_s: float = STARTUP_TIMEOUT_
     try:
         yield url
     finally:
+        _send_pending_logs()  # before the server goes: else Prefect prints that it cannot reach it
         os.environ.pop("PREFECT_API_URL", None)
         _stop(process)
+
+
+def _send_pending_logs() -> None:
+    handlers = sys.modules.get("prefect.logging.handlers")
+    if handlers is not None:
+        try:
+            handlers.APILogWorker.drain_all(timeout=10)
+        except Exception:  # the logs are a courtesy; the command's result stands
+            pass

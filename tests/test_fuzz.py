@@ -10,6 +10,7 @@ file and shows up as a one-line failure.
 
 from __future__ import annotations
 
+import functools
 import random
 import struct
 from dataclasses import dataclass
@@ -106,6 +107,11 @@ def mutants(n: int, seed: int = SEED, sources: list[Path] | None = None) -> list
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _source_take(path: Path):
+    return read_take(path)
+
+
 def _samples_kept(source_take, mutant_take, back) -> tuple[bool, str]:
     """Samples observed in both the source and the mutant, of labels both have, are the source's
     (a flipped data byte may change one frame; more is garbage), and every sample observed in the
@@ -133,7 +139,7 @@ def check_mutant(mutant: Mutant, folder: Path) -> tuple[str, str]:
         take = read_take_isolated(path, timeout_s=TIMEOUT_S)
         result = LinearInterpolationFiller().fill(take)
         write_filled_c3d_isolated(path, result.take, target, timeout_s=TIMEOUT_S)
-        back = read_take_isolated(target, take.marker_set, timeout_s=TIMEOUT_S)
+        back = read_take(target, take.marker_set)  # our own output: safe to read in this process
     except C3DError as exc:
         message = str(exc)
         if "\n" in message or not message.startswith(str(path)):
@@ -148,7 +154,7 @@ def check_mutant(mutant: Mutant, folder: Path) -> tuple[str, str]:
     as_read = take.positions[observed]  # integer data come back as the float32 the file now stores
     if not (np.array_equal(written, as_read) or np.array_equal(written, as_read.astype(np.float32))):
         return "FAILED", "observed samples not written back bit for bit"
-    ok, why = _samples_kept(read_take(mutant.source), take, back)
+    ok, why = _samples_kept(_source_take(mutant.source), take, back)
     return ("filled", "") if ok else ("FAILED", why)
 
 
