@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT, SAMPLES
+from tests.conftest import CMU41_DIR, ROOT, SAMPLES
+
+LONGEST = CMU41_DIR / "HDM_bd_05-01_01_120.c3d"  # 5,920 frames: a child takes a while over it
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 
@@ -53,10 +55,12 @@ def _alive(pids: set[int]) -> set[int]:
     return alive
 
 
-def _kill_when(command: list[str], ready, timeout_s: float, cwd: Path) -> tuple[dict[int, str], set[int]]:
+def _kill_when(
+    command: list[str], ready, timeout_s: float, cwd: Path, grace_s: float = 10.0
+) -> tuple[dict[int, str], set[int]]:
     """Start ``command``, wait until ``ready(command lines of its descendants)``, kill -9 the
     command alone (not its group: a crash of the command, not of its children); return
-    ({descendant seen: its command line}, those still alive 10 s later)."""
+    ({descendant seen: its command line}, those still alive ``grace_s`` later)."""
     env = os.environ | {"PYTHONPATH": str(ROOT)}
     job = subprocess.Popen(command, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     seen: dict[int, str] = {}
@@ -72,7 +76,7 @@ def _kill_when(command: list[str], ready, timeout_s: float, cwd: Path) -> tuple[
         assert time.monotonic() < deadline, "the children never appeared"
         os.kill(job.pid, signal.SIGKILL)
         job.wait()
-        end = time.monotonic() + 10  # a forkserver still importing arms its signal when done
+        end = time.monotonic() + grace_s
         while _alive(set(seen)) and time.monotonic() < end:
             time.sleep(0.1)
         return seen, _alive(set(seen))
@@ -90,16 +94,26 @@ def _cmdline(pid: int) -> str:
 
 @pytest.mark.slow
 def test_a_killed_fill_leaves_no_forkserver_or_child(tmp_path):
+    source = LONGEST if LONGEST.is_file() else SAMPLES / "02_05.c3d"
     inbox = tmp_path / "inbox"
     inbox.mkdir()
     for i in range(40):
-        shutil.copy(SAMPLES / "02_05.c3d", inbox / f"take{i:02d}.c3d")
+        shutil.copy(source, inbox / f"take{i:02d}.c3d")
     command = [sys.executable, "-m", "mocap_fill.cli", "fill", str(inbox), "--method", "spline"]
     command += ["--out", str(tmp_path / "out")]
     # the forkserver and one of its children (a reader or a writer) at work
-    seen, alive = _kill_when(command, lambda lines: sum("forkserver" in x for x in lines) >= 2, 240, tmp_path)
-    assert sum("forkserver" in line for line in seen.values()) >= 2
+    out = tmp_path / "out"
+
+    def child_at_work(lines: list[str]) -> bool:
+        return sum("forkserver" in x for x in lines) >= 2
+
+    # a child at work has the forkserver's signal armed: it must go at once, not finish its file
+    seen, alive = _kill_when(command, child_at_work, 240, tmp_path, grace_s=1.0)
+    written = set(out.glob("*.c3d"))
+    assert child_at_work(list(seen.values()))
     assert not alive, [seen[pid] for pid in alive]
+    time.sleep(3)
+    assert set(out.glob("*.c3d")) == written  # nothing renamed into place after the command died
 
 
 @pytest.mark.slow
@@ -117,6 +131,7 @@ def test_a_killed_pipeline_fill_leaves_no_prefect_server(tmp_path):
     def server_and_reader(lines: list[str]) -> bool:
         return any("uvicorn" in x for x in lines) and any("forkserver" in x for x in lines)
 
+    # 10 s: a forkserver still importing when the command dies arms its signal when done
     seen, alive = _kill_when(command, server_and_reader, 400, tmp_path)
     assert server_and_reader(list(seen.values()))
     assert not alive, [seen[pid] for pid in alive]
