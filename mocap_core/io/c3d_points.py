@@ -1,11 +1,12 @@
-"""The C3D data block read and written directly with numpy, for takes ezc3d cannot handle:
-over 65535 frames (the header's 16-bit frame count; ezc3d reads only the first 65535).
+"""The C3D data block read and written directly with numpy.
 
-The parameters come from the pre-check's walk of the parameter section (``C3DLayout``) and are
-presented in ezc3d's dictionary shape, so the reader's label, unit and rate logic is shared.
-A long take is written by copying the source's header and parameter section (the frame count
-lives in TRIAL:ACTUAL_START/END_FIELD or POINT:LONG_FRAMES, which stay true) and writing the
-data block as floats, with the header's scale factor and POINT:SCALE made equal and negative.
+Reading: for takes ezc3d cannot handle (over 65535 frames, the header's 16-bit frame count;
+ezc3d reads only the first 65535), with the parameters from the pre-check's walk of the
+parameter section (``C3DLayout``) presented in ezc3d's dictionary shape, so the reader's label,
+unit and rate logic is shared. Writing, for every take: the source's header and parameter
+section are copied as stored (so every parameter is kept; a long take's frame count lives in
+TRIAL:ACTUAL_START/END_FIELD or POINT:LONG_FRAMES, which stay true) and the data block is
+written as floats, with the header's scale factor and POINT:SCALE made equal and negative.
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ def read_block(path: str | Path, layout: C3DLayout) -> tuple[np.ndarray, np.ndar
 def write_long(
     source: str | Path, layout: C3DLayout, xyz: np.ndarray, residual_words: np.ndarray, analogs, target: Path
 ) -> None:
-    """Write ``source`` with new point data (xyz (3, points, frames) in file units) as floats."""
+    """Write ``source`` with new point data (xyz (3, points, frames) in file units) as floats,
+    its header and parameter section as stored and its analog samples as stored."""
     with open(source, "rb") as handle:
         head = bytearray(handle.read((layout.data_start - 1) * BLOCK))
     scale = -abs(float(layout.scale))
