@@ -85,7 +85,9 @@ def write_long(
     dec = layout.processor == 85
     pack = ieee_to_dec if dec else (lambda v: np.asarray(v, dtype="<f4").tobytes())
     head[12:16] = pack(np.array([scale]))
-    if point_scale is not None and point_scale.type == 4 and len(point_scale.data) >= 4:
+    if point_scale is not None and point_scale.data:
+        if point_scale.type != 4 or len(point_scale.data) < 4:  # it could not say "floats"
+            raise ValueError(f"POINT:SCALE is stored as type {point_scale.type}, not as a float")
         at = section_start + point_scale.at
         head[at : at + 4] = pack(np.array([scale]))
     n, width = xyz.shape[2], 4 * layout.points
