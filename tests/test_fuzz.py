@@ -107,6 +107,25 @@ def mutants(n: int, seed: int = SEED, sources: list[Path] | None = None) -> list
     return out
 
 
+INTEGER_SOURCES = SOURCES[:2]
+
+
+def integer_header_mutants() -> list[Mutant]:
+    """Header words of the integer-format files set to 1 and one below their value: points,
+    analog samples per frame, last frame and data start (a data start the header alone
+    declares was believed for integer files, and every sample moved)."""
+    out = []
+    for source in (p for p in INTEGER_SOURCES if p.is_file()):
+        original = source.read_bytes()
+        for at in (2, 4, 8, 16):
+            old = struct.unpack_from("<H", original, at)[0]
+            for value in sorted({1, max(old - 1, 0)} - {old}):
+                data = bytearray(original)
+                struct.pack_into("<H", data, at, value)
+                out.append(Mutant(source, "integer-header", f"header word at {at}: {old} -> {value}", bytes(data)))
+    return out
+
+
 @functools.lru_cache(maxsize=8)
 def _source_take(path: Path):
     return read_take(path)
@@ -172,6 +191,13 @@ def _run(cases: list[Mutant], tmp_path: Path) -> None:
 def test_fuzz_fast(tmp_path):
     """A few dozen mutants: every kind on every available source at least once."""
     _run(mutants(40), tmp_path)
+
+
+def test_fuzz_integer_header_fields(tmp_path):
+    cases = integer_header_mutants()
+    if not cases:
+        pytest.skip("the integer-format shared files are not present")
+    _run(cases, tmp_path)
 
 
 @pytest.mark.slow
