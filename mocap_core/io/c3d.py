@@ -2,26 +2,56 @@
 
 from __future__ import annotations
 
-import struct
+import functools
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
 from mocap_core.io.c3d_checks import C3DError, check_consistent, check_coordinates, memory_cap
 from mocap_core.io.c3d_labels import match_points, subject_prefix, subjects_of
 from mocap_core.io.c3d_points import ezc3d_like, read_block, write_long
-from mocap_core.io.c3d_precheck import MAX_HEADER_FRAMES, C3DFormatError, C3DLayout, read_layout
+from mocap_core.io.c3d_precheck import (
+    MAX_HEADER_FRAMES,
+    MODEL_OUTPUT_PARAMETERS,
+    C3DFormatError,
+    C3DLayout,
+    read_layout,
+)
 from mocap_core.io.files import atomic_write, file_sha256
 from mocap_core.io.virtual_points import scalar_points, virtual_labels
 from mocap_core.markerset import MarkerSet, canonical_label, is_unlabelled
 from mocap_core.take import Take
 
-# Points that hold model outputs rather than markers are listed in these POINT parameters.
-_MODEL_OUTPUT_PARAMETERS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
 _UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "dm": 100.0, "in": 25.4}
+R = TypeVar("R")
 # A read may grow the process by at most this much: a corrupt file that asks ezc3d for
 # more fails with an allocation error instead of exhausting the machine.
 READ_MEMORY_HEADROOM = 3 * 2**30
+
+
+def _names_the_file(function: Callable[..., R]) -> Callable[..., R]:
+    """Any failure on a file becomes one C3DError line naming it: a damaged file can upset
+    the reader in ways no check foresaw (an index, a key, a type), which must not surface as
+    a bare message or a traceback, nor stop a batch."""
+
+    @functools.wraps(function)
+    def wrapper(path, *args, **kwargs):
+        try:
+            return function(path, *args, **kwargs)
+        except C3DError:
+            raise
+        except MemoryError:
+            raise C3DError(f"{path}: needs more memory than is available to read or write it") from None
+        except Exception as exc:
+            reason = str(exc).splitlines()[0].strip() if str(exc).strip() else ""
+            raise C3DError(
+                f"{path}: cannot be used, damaged or unexpected content ({type(exc).__name__}"
+                f"{': ' + reason[:200] if reason else ''})"
+            ) from exc
+
+    return wrapper
 
 
 def _layout(path: Path) -> C3DLayout:
@@ -83,14 +113,18 @@ def point_labels(c3d) -> list[str]:
 
 def _model_output_labels(c3d) -> set[str]:
     names: set[str] = set()
-    for group in _MODEL_OUTPUT_PARAMETERS:
+    for group in MODEL_OUTPUT_PARAMETERS:
         names.update(canonical_label(x) for x in (_param(c3d, "POINT", group, []) or []))
     return names
 
 
+@_names_the_file
 def marker_labels(path: str | Path) -> list[str]:
     """Canonical labels of the file's marker points (no model outputs, no unlabelled points)."""
-    return _marker_labels(_open(Path(path)))
+    path = Path(path)
+    layout = _layout(path)
+    check_consistent(path, layout)
+    return _marker_labels(_open(path, layout))
 
 
 def _marker_labels(c3d, subject: str | None = None) -> list[str]:
@@ -178,6 +212,7 @@ def _own_marker_set(path: Path, c3d, subject: str | None) -> MarkerSet:
     return MarkerSet(f"{path.stem}-{subject or 'points'}", labels)
 
 
+@_names_the_file
 def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     """Read a C3D file; markers are matched by canonical label (ignoring case), never by position.
 
@@ -196,6 +231,7 @@ def read_take(path: str | Path, marker_set: MarkerSet | None = None) -> Take:
     return _take(path, c3d, positions, marker_set, None, file_sha256(path))
 
 
+@_names_the_file
 def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None) -> dict[str, Take]:
     """One take per subject prefix of the file (``{"Alice": take, "Bob": take}``; ``{"": take}``
     for a file without prefixes). Write each back with ``write_filled_c3d(..., subject=name)``."""
@@ -212,77 +248,41 @@ def read_takes_by_subject(path: str | Path, marker_set: MarkerSet | None = None)
     return out
 
 
+@_names_the_file
 def write_filled_c3d(source: str | Path, take: Take, target: str | Path, subject: str | None = None) -> None:
     """Copy ``source`` to ``target`` with the take's marker positions written in.
 
-    Same frames, rate, labels and label order; every other point, parameter and analog
-    channel is kept. Samples present in ``take`` become valid (residual 0 where they were
-    invalid); samples still missing stay invalid. The header's scale factor and POINT:SCALE
-    are written equal (float data), and no non-finite or absurd coordinate is ever written.
+    The header and the parameter section are copied as stored, so every parameter (analog
+    scales, offsets, units, labels, descriptions, groups of other programs) is kept; only the
+    scale factor (header and POINT:SCALE) is made negative, as the data block is written as
+    floats. Every other point keeps its values and residuals and the analog samples are copied
+    as stored. Samples present in ``take`` become valid (residual 0 where they were invalid);
+    samples still missing stay invalid. No non-finite or absurd coordinate of the take is written.
     """
     source, target = Path(source), Path(target)
     if target.resolve() == source.resolve():
         raise C3DError(f"{target}: refusing to write over the input file")
     check_coordinates(source, take.positions, "the filled take has")
-    c3d, layout, _positions, (xyz, residuals, analogs) = _load(source)
+    c3d, layout, _positions, _data = _load(source)
     raw = point_labels(c3d)
     subjects = subjects_of(raw, take.marker_set)
     if subject is None and len(subjects) > 1:
         raise C3DError(f"{source}: holds {len(subjects)} subjects ({', '.join(subjects)}); name the one to write")
-    if xyz.shape[2] != take.n_frames:
-        raise C3DError(f"{source}: has {xyz.shape[2]} frames, the take has {take.n_frames}")
-    points = np.asarray(c3d["data"]["points"], dtype=np.float64).copy() if analogs is None else xyz
+    if layout.n_frames != take.n_frames:
+        raise C3DError(f"{source}: has {layout.n_frames} frames, the take has {take.n_frames}")
+    try:
+        points, words, analogs = read_block(source, layout)  # the data block as stored
+    except ValueError as exc:
+        raise C3DError(f"{source}: cannot be read again for writing ({exc})") from None
     scale = _units_scale(c3d, source)
     matched = match_points(raw, take.marker_set, subject)
     columns, indices = list(matched), list(matched.values())
     values = np.transpose(take.positions[:, columns], (2, 1, 0)) / scale  # (3, markers, frames), file units
     present = ~np.isnan(values[0])
-    old = residuals[indices]
-    points[:3, indices] = values  # NaN where still missing
-    residuals[indices] = np.where(present, np.where((old < 0) | np.isnan(old), 0.0, old), -1.0)
-    if analogs is not None:
-        np.copyto(points, 0.0, where=residuals[None] < 0)  # invalid samples are written as zeros
-        atomic_write(target, lambda tmp: write_long(source, layout, points, residuals, analogs, tmp))
-        return
-    c3d["data"]["points"] = points
-    c3d["data"]["meta_points"]["residuals"] = residuals[None]
-    _make_writable(c3d, points.shape[1], np.asarray(c3d["data"]["analogs"]).shape[1])
-    point_scale = -abs(float(layout.scale)) if layout.points else -1.0
-    _set_point_scale(c3d, point_scale)
+    old = words[indices]
+    points[:3, indices] = np.where(present, values, 0.0)  # invalid samples are written as zeros
+    words[indices] = np.where(present, np.where((old < 0) | np.isnan(old), 0.0, old), -1.0)
     try:
-        atomic_write(target, lambda tmp: (c3d.write(str(tmp)), _patch_header_scale(tmp, point_scale)))
-    except (RuntimeError, ValueError, TypeError) as exc:
-        reason = str(exc).splitlines()[0].strip() if str(exc) else type(exc).__name__
-        raise C3DError(f"{source}: the filled take cannot be written as C3D ({reason})") from exc
-
-
-def _set_point_scale(c3d, value: float) -> None:
-    params = c3d["parameters"]["POINT"]
-    if "SCALE" in params:
-        params["SCALE"]["value"] = np.array([value])
-    else:
-        c3d.add_parameter("POINT", "SCALE", [value])
-
-
-def _patch_header_scale(path, value: float) -> None:
-    """ezc3d writes -1.0 as the header's scale factor whatever POINT:SCALE says (floats, Intel)."""
-    with open(path, "r+b") as handle:
-        handle.seek(12)
-        handle.write(struct.pack("<f", value))
-
-
-def _make_writable(c3d, n_points: int, n_analogs: int) -> None:
-    """Repairs that ezc3d's writer needs and many vendors' files lack: label and description
-    lists as long as the data they name (cut or padded) and descriptions in plain ASCII.
-    Labels that name data are kept as they are."""
-    for group, count in (("POINT", n_points), ("ANALOG", n_analogs)):
-        params = c3d["parameters"].get(group, {})
-        for name, filler in (("LABELS", "unnamed"), ("DESCRIPTIONS", "")):
-            if name not in params:
-                continue
-            values = [str(v) for v in (params[name]["value"] or [])]
-            if len(values) != count and not any(k.startswith(f"{name}2") for k in params):
-                values = values[:count] + [f"{filler}{i}" if filler else "" for i in range(len(values), count)]
-            if name == "DESCRIPTIONS":
-                values = [v.encode("ascii", "replace").decode("ascii") for v in values]
-            params[name]["value"] = values
+        atomic_write(target, lambda tmp: write_long(source, layout, points, words, analogs, tmp))
+    except (ValueError, TypeError) as exc:
+        raise C3DError(f"{source}: the filled take cannot be written as C3D ({exc})") from exc
