@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.evaluation.parallel import map_in_processes
 from mocap_core.evaluation.protocol import single_gaps, window_gaps
 from mocap_core.take import Take
 
@@ -110,14 +111,11 @@ def evaluate(
     The (scenario, seed) cells are independent and run on ``n_jobs`` processes (default: one
     per core); every cell's gaps depend only on its scenario and seed, so the numbers are the
     same for any ``n_jobs``."""
-    from joblib import Parallel, delayed
-
     seeds = list(seeds)
     plan = scenarios(missing)
     jobs = [(scenario, seed) for scenario in plan for seed in seeds]
     n_jobs = n_jobs or os.cpu_count() or 1
-    runner = Parallel(n_jobs=min(n_jobs, len(jobs)), return_as="generator")
-    cells_out = runner(delayed(_score_cell)(scenario, seed, takes, methods) for scenario, seed in jobs)
+    cells_out = map_in_processes(_score_cell, [(scenario, seed, takes, methods) for scenario, seed in jobs], n_jobs)
     results: dict = {"scenarios": {}, "fill_seconds": {m: 0.0 for m in methods}, "frames_filled": 0}
     per_method: dict[str, dict[str, list]] = {}
     calib: dict[str, dict[str, list[int]]] = {}
