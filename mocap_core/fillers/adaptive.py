@@ -40,13 +40,13 @@ from collections.abc import Sequence
 from concurrent.futures import Executor
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from mocap_core.fillers.adaptive_pass import InlineExecutor, PendingPass, combine_split, executor_for
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.barycentric import barycentric_fill
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.body_frame import to_world
 from mocap_core.kernels.calibration import fit_error_model
 from mocap_core.kernels.continuity import bridge_factor, correct_borders
@@ -162,7 +162,7 @@ class AdaptiveFiller(BodyPoseFiller):
         if not hasattr(self, "body_space_"):
             self.fit()
         # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
-        with threadpool_limits(limits=1, user_api="blas"):
+        with one_blas_thread():
             world, std = self._combined(take)
         world = spline_on_short_gaps(take, world, self.short_gap_s * take.frame_rate)
         result = merge_estimate(take, world, self.method)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.base import BaseEstimator
 
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.body_frame import BodyFrames, direct_frames, estimate_frames, to_body, to_world
 from mocap_core.kernels.gaussian import GaussianModel
 from mocap_core.kernels.placement import Placements, fit_placements, with_subject
@@ -185,6 +186,7 @@ class BodyPoseFiller(BaseEstimator):
     def training_files_(self) -> list[dict]:
         return list(self.body_space_.training_files)
 
+    @one_blas_thread()
     def for_subject(self, takes: Sequence[Take]) -> BodyPoseFiller:
         """A copy of this fitted filler that places a marker a take never shows where ``takes``
         (other takes of the same subject, such as the session's static trial) wear it, instead of
@@ -206,6 +208,7 @@ class BodyPoseFiller(BaseEstimator):
         filler.body_space_ = dataclasses.replace(filler.body_space_, placements=placements)
         return filler
 
+    @one_blas_thread()
     def _fit_body_space(self, takes: Sequence[Take]) -> list[tuple[np.ndarray, np.ndarray]]:
         self.body_space_, per_take = BodySpace.fit(takes)
         return per_take

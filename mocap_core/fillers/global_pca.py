@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from mocap_core.fillers.body_space import BodyPoseFiller
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.subspace import LinearModel, fit_pca, missing_patterns, solve_missing
 from mocap_core.result import FillResult
 from mocap_core.take import Take
@@ -25,6 +26,7 @@ class GlobalPCAFiller(BodyPoseFiller):
         self.global_variance = global_variance
         self.min_observed_markers = min_observed_markers
 
+    @one_blas_thread()
     def fit(self, takes: Sequence[Take]) -> GlobalPCAFiller:
         per_take = self._fit_body_space(takes)
         self.global_model_ = fit_pca(np.concatenate([p for p, _ in per_take]), variance=self.global_variance)
@@ -43,6 +45,7 @@ class GlobalPCAFiller(BodyPoseFiller):
         out.body_space_, out.global_model_ = self.body_space_, self.global_model_
         return out
 
+    @one_blas_thread()
     def fill(self, take: Take) -> FillResult:
         body, frames, enough = self._body_poses(take)
         filled, solvable = self.global_estimate(body, enough, missing_patterns(np.isnan(body)))

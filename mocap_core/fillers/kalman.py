@@ -49,6 +49,7 @@ from collections.abc import Sequence
 import numpy as np
 from sklearn.base import BaseEstimator
 
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
@@ -191,6 +192,7 @@ class KalmanSmootherFiller(BaseEstimator):
             smoothed[t] += gains[t] @ (smoothed[t + 1] - filtered[t])
         return smoothed
 
+    @one_blas_thread()  # per-frame k x k inverses
     def fill(self, take: Take) -> FillResult:
         if self.coordinates not in ("auto", "world", "centre"):
             raise ValueError(f"coordinates must be 'auto', 'world' or 'centre', got {self.coordinates!r}")

@@ -18,6 +18,7 @@ from sklearn.ensemble import RandomForestClassifier
 
 from mocap_core.fillers.body_space import complete_body_poses
 from mocap_core.fillers.global_pca import GlobalPCAFiller
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.forest import ForestArrays
 from mocap_core.kernels.hierarchy import divisive_two_means, segment_feature
 from mocap_core.kernels.segmentation import ppca_segment
@@ -112,6 +113,7 @@ class LiuMcMillanFiller(GlobalPCAFiller):
         poses, index = complete_body_poses(take)
         return [(int(rows[0]), int(rows[-1]) + 1) for rows in self.segment(poses, index)]
 
+    @one_blas_thread()
     def fit(
         self,
         takes: Sequence[Take],
@@ -128,6 +130,7 @@ class LiuMcMillanFiller(GlobalPCAFiller):
         self.forest_ = forest if forest is not None else self.fit_forest(all_poses, frame_cluster)
         return self
 
+    @one_blas_thread()
     def training_labels(
         self, takes: Sequence[Take], segments: Sequence[list[tuple[int, int]]] | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -179,6 +182,7 @@ class LiuMcMillanFiller(GlobalPCAFiller):
     def classify(self, complete_poses: np.ndarray) -> np.ndarray:
         return self.forest_.predict(complete_poses)
 
+    @one_blas_thread()
     def fill(self, take: Take, timings: dict[str, float] | None = None) -> FillResult:
         """Fill ``take``; if ``timings`` is given, the seconds of each stage are stored in it
         (global, classification, local, total), as in the paper's Table 1."""

@@ -44,8 +44,8 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator
-from threadpoolctl import threadpool_limits
 
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.take_pca import eig_descending, fill_by_take_pca, n_for_share
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
@@ -143,7 +143,7 @@ class TrialPCAFiller(BaseEstimator):
         if len(rows) >= 2 and len(markers) >= 3:
             p = take.positions[np.ix_(rows, markers)]
             # small matrices: a multi-threaded BLAS only adds overhead (10x slower on a busy machine)
-            with threadpool_limits(limits=1, user_api="blas"):
+            with one_blas_thread():
                 first = None if start is None else start[np.ix_(rows, markers)]
                 estimate[np.ix_(rows, markers)] = self._fill_positions(p, rows, first)
         return merge_estimate(take, estimate, self.method)

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap_core.kernels.blas import one_blas_thread
+
 
 def _ppca_distance(total: np.ndarray, total2: np.ndarray, n: int, future: np.ndarray, variance: float) -> float:
     """Mean Mahalanobis distance of ``future`` under the PPCA model of n frames with the
@@ -29,6 +31,7 @@ def _ppca_distance(total: np.ndarray, total2: np.ndarray, n: int, future: np.nda
     return float(np.mean(lead + np.maximum(rest, 0.0)))
 
 
+@one_blas_thread()  # hundreds of eigh calls on d x d matrices
 def ppca_segment(
     poses: np.ndarray,
     window: int = 150,
