@@ -39,8 +39,7 @@ def test_a_decorated_function_runs_with_one_thread(two_blas_threads):
 
 
 def test_a_helper_thread_leaving_does_not_restore_under_the_caller(two_blas_threads):
-    # the caller's thread sets the limit (OpenBLAS 0.3.31 ignores a change made from another thread
-    # once the main thread has set one); the helper's exit must not undo it
+    # threadpoolctl lets the thread that set the limit control OpenBLAS until it restores it
     with one_blas_thread():
 
         def enter_and_leave():

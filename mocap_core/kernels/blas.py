@@ -6,9 +6,11 @@ synchronisation: on a 2-core machine with the other core busy, ``numpy.linalg.ei
 123 x 123 matrix took 326 ms with two OpenBLAS threads and 6.7 ms with one. Parallelism is
 kept at the level of takes, passes and evaluation cells instead.
 
-The limit is process-wide (BLAS libraries have one thread setting). Entries nest and may come
-from several threads: the limit is set by the first entry and restored by the last exit, so
-inner and concurrent uses cost nothing and no thread restores the limit under another one.
+The limit is process-wide (OpenBLAS has one thread setting). Entries nest: only a thread's
+outermost entry sets and restores it, so inner uses cost nothing (a fresh ``threadpool_limits``
+inspects the loaded libraries, about 1.6 ms). Across threads, threadpoolctl lets one thread at a
+time control OpenBLAS (the first to set a limit, until it restores it); an entry from another
+thread meanwhile changes nothing, and the limit already holds for every thread.
 """
 
 from __future__ import annotations
@@ -19,24 +21,23 @@ from contextlib import contextmanager
 
 from threadpoolctl import threadpool_limits
 
-_lock = threading.Lock()
-_depth = 0
-_limits: threadpool_limits | None = None
+_state = threading.local()
 
 
 @contextmanager
 def one_blas_thread() -> Iterator[None]:
     """Context manager (and, as ``@one_blas_thread()``, decorator) running its body with one BLAS thread."""
-    global _depth, _limits
-    with _lock:
-        if _depth == 0:
-            _limits = threadpool_limits(limits=1, user_api="blas")
-        _depth += 1
+    if getattr(_state, "depth", 0):
+        _state.depth += 1
+        try:
+            yield
+        finally:
+            _state.depth -= 1
+        return
+    _state.depth = 1
+    limits = threadpool_limits(limits=1, user_api="blas")
     try:
         yield
     finally:
-        with _lock:
-            _depth -= 1
-            if _depth == 0 and _limits is not None:
-                _limits.restore_original_limits()
-                _limits = None
+        _state.depth = 0
+        limits.restore_original_limits()
