@@ -16,6 +16,9 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 
 PARENT_POLL_S = 0.5
+# thread pools of the numeric libraries in the workers: cores / workers threads each (as joblib sets
+# them), unless the caller's environment says otherwise
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS")
 
 
 def _exit_with_parent(parent: int) -> None:
@@ -40,7 +43,9 @@ def map_in_processes(function: Callable, arguments: Sequence[tuple], n_jobs: int
         return
     from joblib.externals.loky import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(max_workers=n_workers, initializer=_exit_with_parent, initargs=(os.getpid(),))
+    threads = str(max(1, (os.cpu_count() or 1) // n_workers))
+    env = {name: os.environ.get(name, threads) for name in THREAD_VARIABLES}
+    pool = ProcessPoolExecutor(max_workers=n_workers, initializer=_exit_with_parent, initargs=(os.getpid(),), env=env)
     try:
         yield from pool.map(function, *zip(*arguments, strict=True))
     except BaseException:  # an error, or the caller closed the generator early
