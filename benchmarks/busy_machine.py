@@ -6,7 +6,8 @@
 Each command runs as ``mocap-fill`` in a fresh interpreter with PYTHONPATH set to the checkout.
 "Busy" is a second process spinning on a core (``while True: pass``), as a second bulk worker
 would be. The runs alternate (checkout, load) within every round so that the other load of a
-shared machine falls on both alike; the table gives the median over rounds. ``train`` is
+shared machine falls on both alike; the table gives the median over rounds of the wall seconds
+and of the CPU seconds of the command and its children (the spinner excluded). ``train`` is
 ``mocap-fill train`` on every cmu41 take (seconds of the fit as printed, and wall seconds),
 ``fill`` fills TAKE.c3d with ``--method adaptive`` and MODEL_DIR, ``evaluate`` scores adaptive
 and trial-pca on cmu41 85_02 with 10 missing markers and seed 0.
@@ -18,6 +19,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -46,13 +48,19 @@ def commands(model: str, gapped: str, scratch: Path) -> dict[str, list[str]]:
 
 def run(checkout: Path, args: list[str], cwd: Path) -> dict:
     env = {**os.environ, "PYTHONPATH": str(checkout)}
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), _children_cpu_s()
     done = subprocess.run([sys.executable, "-c", CLI, *args], env=env, cwd=cwd, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu_s() - cpu0
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(args[:2])} in {checkout} failed: {done.stderr.strip()[-500:]}")
     fit = re.search(r" in ([\d.]+) s:", done.stdout)
-    return {"wall_s": wall, **({"fit_s": float(fit.group(1))} if fit else {})}
+    return {"wall_s": wall, "cpu_s": cpu, **({"fit_s": float(fit.group(1))} if fit else {})}
+
+
+def _children_cpu_s() -> float:
+    """User and system CPU seconds of the waited-for children (the command and its workers)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def load_average() -> float:
@@ -99,7 +107,8 @@ def main() -> int:
                 rows = [r for r in runs if (r["command"], r["load"], r["checkout"]) == (name, load, label)]
                 wall = statistics.median(r["wall_s"] for r in rows)
                 fit = [r["fit_s"] for r in rows if "fit_s" in r]
-                cells.append(f"{wall:.1f} s" + (f" (fit {statistics.median(fit):.1f})" if fit else ""))
+                cpu = statistics.median(r["cpu_s"] for r in rows)
+                cells.append(f"{wall:.1f} s, CPU {cpu:.1f}" + (f" (fit {statistics.median(fit):.1f})" if fit else ""))
             print(f"| {name} | {load} | {' | '.join(cells)} |")
     if args.json:
         Path(args.json).write_text(
