@@ -11,6 +11,7 @@ import numpy as np
 
 from mocap_core.fillers.body_space import BodyPoseFiller, BodySpace
 from mocap_core.io import model_checks as checks
+from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.subspace import LinearModel, fit_pca, missing_patterns, solve_missing
 from mocap_core.markerset import MarkerSet
 from mocap_core.result import FillResult
@@ -27,6 +28,7 @@ class GlobalPCAFiller(BodyPoseFiller):
         self.global_variance = global_variance
         self.min_observed_markers = min_observed_markers
 
+    @one_blas_thread()
     def fit(self, takes: Sequence[Take]) -> GlobalPCAFiller:
         per_take = self._fit_body_space(takes)
         self.global_model_ = fit_pca(np.concatenate([p for p, _ in per_take]), variance=self.global_variance)
@@ -45,6 +47,7 @@ class GlobalPCAFiller(BodyPoseFiller):
         out.body_space_, out.global_model_ = self.body_space_, self.global_model_
         return out
 
+    @one_blas_thread()
     def fill(self, take: Take) -> FillResult:
         body, frames, enough = self._body_poses(take)
         filled, solvable = self.global_estimate(body, enough, missing_patterns(np.isnan(body)))
