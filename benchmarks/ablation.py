@@ -28,8 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine, subject_of
 
 from mocap_core import CMU41, LiuMcMillanFiller
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.scoring import evaluate, matched_ratio
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from mocap_core.fillers.registry import build_filler, check_settings
 from mocap_core.io.c3d import read_take

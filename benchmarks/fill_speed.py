@@ -21,8 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, best_seconds, machine, timed_peak
 
 from mocap_core import CMU41, LinearInterpolationFiller, LiuMcMillanFiller, SplineInterpolationFiller, Take
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.parameters import parse_assignments
 from mocap_core.fillers.registry import check_settings
 from mocap_core.io.c3d import read_take

@@ -32,8 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ablation import trained_prior
 from common import DATA, subject_of
 
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.scoring import scenarios
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.parameters import parse_int_list
 from mocap_core.io.c3d import read_take
 from mocap_core.kernels.placement import fit_placements, place_unseen

@@ -19,8 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine
 
 from mocap_core import CMU41, LiuMcMillanFiller
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.io.c3d import read_take
 
 

@@ -1,6 +1,6 @@
 """mocap_core: the algorithms of mocap-fill, as a plain library (no orchestration)."""
 
-from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.fillers.global_pca import GlobalPCAFiller
 from mocap_core.fillers.interpolation import LinearInterpolationFiller, SplineInterpolationFiller
 from mocap_core.fillers.kalman import KalmanSmootherFiller

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.result import FillResult
-from mocap_core.take import Take, gap_runs
+from mocap_core.take import Take
 
 # Filled samples with an estimated standard deviation above this are counted as uncertain.
 UNCERTAIN_STD_MM = 50.0

@@ -100,17 +100,6 @@ class Take:
         return float(self.observed.any(axis=0).mean())
 
 
-def gap_runs(observed_column: np.ndarray) -> list[tuple[int, int]]:
-    """(start, stop) frame ranges where one marker is missing, stop exclusive."""
-    missing = ~np.asarray(observed_column, dtype=bool)
-    if not missing.any():
-        return []
-    edges = np.diff(np.concatenate(([0], missing.astype(np.int8), [0])))
-    starts = np.flatnonzero(edges == 1)
-    stops = np.flatnonzero(edges == -1)
-    return list(zip(starts.tolist(), stops.tolist(), strict=True))
-
-
 def model_mismatch(take: Take, file_labels: list[str]) -> str | None:
     """Why a model of ``take.marker_set`` should not fill this take, or None. The one rule of
     the CLI (which refuses) and the bulk flow (which falls back): the file's physical markers

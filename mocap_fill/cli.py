@@ -19,9 +19,10 @@ from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import save_model
 from mocap_core.io.parquet import write_result_parquet
 from mocap_core.io.trc import write_trc
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
-from mocap_core.take import Take, gap_runs, model_mismatch
+from mocap_core.take import Take, model_mismatch
 from mocap_fill.inputs import expand_inputs, inputs_with_outputs, resolve_marker_set
 
 

@@ -5,12 +5,12 @@ from hypothesis import strategies as st
 from scipy.stats import spearmanr
 
 from mocap_core import CMU41, SplineInterpolationFiller
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.ensemble import validation_mask
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.continuity import bridge_factor
-from mocap_core.kernels.ensemble import validation_mask
 from mocap_core.kernels.rigid import nearest_rotation, rigid_bridge
 
 # the take's Gaussian with its model std, no other estimator and no self-validation

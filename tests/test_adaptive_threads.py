@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.passes import InlineExecutor, executor_for
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.fillers.adaptive_pass import InlineExecutor, executor_for
 from mocap_core.kernels.rigid import rigid_bridge
 
 
@@ -39,7 +39,7 @@ def test_executors_run_where_they_say():
 
 
 def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_takes, monkeypatch):
-    import mocap_core.fillers.adaptive as adaptive
+    import mocap_core.adaptive.filler as adaptive
 
     def broken(*args, **kwargs):
         raise RuntimeError("rigid bridging failed")
@@ -70,8 +70,8 @@ def test_the_final_combination_in_halves_by_marker_equals_the_whole():
     """``combine_split`` combines every other marker's samples on a helper; with robust gap
     weights, the spread guide and a guide slope on, each sample's result depends on its own
     gap only, so the halves must give the whole combination (to round-off)."""
-    from mocap_core.fillers.adaptive_pass import combine_split
-    from mocap_core.kernels.ensemble import N_BINS, ErrorModel
+    from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
+    from mocap_core.adaptive.passes import combine_split
 
     rng = np.random.default_rng(3)
     k, s, n_markers = 4, 900, 7
@@ -106,7 +106,7 @@ def test_the_final_combination_in_halves_by_marker_equals_the_whole():
 def test_the_fill_is_the_same_with_the_combination_in_one_piece(liu_model_small, sample_takes, monkeypatch):
     """The filler's halves against one ``combine`` of all the samples, on a real take with gaps
     and a marker it never shows."""
-    import mocap_core.fillers.adaptive as adaptive
+    import mocap_core.adaptive.filler as adaptive
 
     take = sample_takes["85_02.c3d"]
     gapped = _gapped(take, 10)

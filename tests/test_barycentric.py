@@ -2,11 +2,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from mocap_core import CMU41
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.barycentric import affine_weights, barycentric_fill, second_moments
+from mocap_core.adaptive.passes import InlineExecutor
+from mocap_core.adaptive.precision import fit_gaussian_map
 from mocap_core.evaluation.protocol import rmse_per_marker
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.fillers.adaptive_pass import InlineExecutor
-from mocap_core.kernels.barycentric import affine_weights, barycentric_fill, second_moments
-from mocap_core.kernels.precision import fit_gaussian_map
 
 
 def _head_gap(take):
@@ -78,8 +78,8 @@ def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_mod
 def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_estimate(liu_model_small, sample_takes):
     """A marker hidden for the whole take: rigid bridging has no estimate, and the Gaussian's
     and the affine member's errors are still correlated as measured on the samples they share."""
+    from mocap_core.adaptive.scaled_correlation import pairwise_correlation
     from mocap_core.kernels.rigid import distance_spread
-    from mocap_core.kernels.scaled_correlation import pairwise_correlation
 
     take = sample_takes["85_02.c3d"]
     removed = np.zeros(take.observed.shape, dtype=bool)
@@ -101,8 +101,8 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
 def test_members_restricted_to_the_wanted_gaps_give_the_same_estimates_there(liu_model_small, sample_takes):
     """A validation pass needs estimates only at its hidden samples: the affine and rigid
     members skip the other gaps and give exactly the same estimates on the wanted ones."""
+    from mocap_core.adaptive.ensemble import validation_mask
     from mocap_core.evaluation.protocol import window_gaps
-    from mocap_core.kernels.ensemble import validation_mask
     from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 
     take = sample_takes["85_02.c3d"]

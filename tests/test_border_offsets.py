@@ -1,12 +1,12 @@
-"""Border offsets (``kernels.border_offsets``): an estimate that starts a gap away from where the
+"""Border offsets (``adaptive.border_offsets``): an estimate that starts a gap away from where the
 marker just was loses that offset near the border, on real takes."""
 
 import numpy as np
 
 from mocap_core import CMU41
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.border_offsets import gap_borders, remove_border_offsets
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.kernels.border_offsets import gap_borders, remove_border_offsets
 
 
 def _corrected(estimate, gapped, tau_frames=30):
@@ -67,7 +67,7 @@ def test_adaptive_with_border_offsets_beats_itself_without_on_a_held_out_subject
 def test_the_correction_in_chunks_equals_the_correction_at_once(sample_takes, monkeypatch):
     """Samples are corrected in chunks; each gap's offsets are read before any is corrected, so a
     chunk never sees a border an earlier chunk already moved."""
-    from mocap_core.kernels import border_offsets
+    from mocap_core.adaptive import border_offsets
 
     take = sample_takes["85_02.c3d"]
     mask = window_gaps(take.n_frames, take.n_markers, 10, 120, 0) & take.observed

@@ -1,7 +1,7 @@
 import numpy as np
 
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
 
 
 def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu_takes):
@@ -31,7 +31,7 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
 def test_the_guide_factor_is_the_power_of_the_guide_over_its_centre_per_member():
     """``ErrorModel._adjust`` skips the members without a slope; the others get (q / centre) ** g,
     1 where q is missing or not positive."""
-    from mocap_core.kernels.ensemble import N_BINS, ErrorModel
+    from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
 
     rng = np.random.default_rng(4)
     k, s = 3, 50

@@ -1,9 +1,9 @@
 import numpy as np
 
+from mocap_core.adaptive.precision import fit_gaussian_map
 from mocap_core.evaluation.protocol import window_gaps
 from mocap_core.fillers.body_space import complete_body_poses, training_covariance
 from mocap_core.kernels.gaussian import GaussianModel, conditional
-from mocap_core.kernels.precision import fit_gaussian_map
 from mocap_core.kernels.subspace import pattern_groups
 
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, C3DError, SplineInterpolationFiller, read_take
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.fill_report import gap_report
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from tests.conftest import SAMPLES, SHARED
 
 ZOO = SHARED / "c3d_zoo"

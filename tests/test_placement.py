@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.io.model_store import ModelFileError, load_model, save_model
-from mocap_core.kernels.ensemble import N_BINS, ErrorModel
 from mocap_core.kernels.placement import fit_placements, place_unseen
 from tests.test_model_io import _rewrite_array
 
@@ -125,7 +125,7 @@ def test_an_estimator_without_estimates_leaves_the_combination_unchanged():
 def test_the_combination_in_parts_equals_the_combination_at_once(monkeypatch):
     """Samples are combined in parts to bound the work arrays; the parts must not show (beyond
     round-off: the grouped products of ``ScaledCorrelation`` sum in another order)."""
-    from mocap_core.kernels import ensemble
+    from mocap_core.adaptive import ensemble
 
     rng = np.random.default_rng(1)
     k, s, n_markers = 4, 500, 5

@@ -2,9 +2,9 @@
 
 import numpy as np
 
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.kernels.ensemble import N_BINS, ErrorModel
 
 
 def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():

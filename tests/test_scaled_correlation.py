@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from mocap_core.kernels.scaled_correlation import ScaledCorrelation
+from mocap_core.adaptive.scaled_correlation import ScaledCorrelation
 
 
 def test_factored_products_match_the_dense_covariances():

@@ -1,11 +1,11 @@
 """The std's factor matched to the target shares within one and two std
-(kernels.calibration.share_scale, ``calibration="shares"``)."""
+(adaptive.calibration.share_scale, ``calibration="shares"``)."""
 
 import numpy as np
 
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.calibration import MIN_SHARE_SAMPLES, share_scale
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.kernels.calibration import MIN_SHARE_SAMPLES, share_scale
 
 
 def _shares(z, c):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from mocap_core import CMU41, read_take
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.protocol import rmse_per_marker
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.io.c3d import write_filled_c3d
 from mocap_core.kernels.placement import fit_placements, place_unseen, with_subject
 from mocap_fill.cli import main

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.ensemble import validation_rows
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.kernels.ensemble import validation_rows
 
 
 def test_validation_rows_thin_out_a_longer_take():

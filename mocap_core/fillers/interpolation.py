@@ -15,8 +15,9 @@ from scipy.interpolate import CubicSpline
 from sklearn.base import BaseEstimator
 
 from mocap_core.kernels.continuity import short_gap_mask
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.result import FillResult, merge_estimate
-from mocap_core.take import Take, gap_runs
+from mocap_core.take import Take
 
 
 class _InterpolationFiller(BaseEstimator):

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 
 from sklearn.base import BaseEstimator
 
-from mocap_core.fillers.adaptive import AdaptiveFiller
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.global_pca import GlobalPCAFiller
 from mocap_core.fillers.interpolation import LinearInterpolationFiller, SplineInterpolationFiller

@@ -1,1 +1,2 @@
-"""Shared numerical kernels: body frame, linear subspaces, Gaussians, segmentation, clustering, forest."""
+"""Numerical kernels shared by several fillers: body frame, linear subspaces, Gaussians, gaps, continuity,
+placements, rigid motion, take PCA, segmentation, clustering, forest."""

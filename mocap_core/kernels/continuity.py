@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.kernels.gaussian import GaussianModel, conditional
-from mocap_core.take import gap_runs
 
 
 def border_samples(observed: np.ndarray) -> np.ndarray:

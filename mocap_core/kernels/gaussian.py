@@ -1,5 +1,5 @@
 """A full-covariance Gaussian pose model and its conditional estimates of missing coordinates
-with their variances (its MAP fit by EM on data with missing values is ``kernels.precision``)."""
+with their variances (its MAP fit by EM on data with missing values is ``adaptive.precision``)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ where, and when, the take's own gaps are.
   pose), hidden for the whole take.
 - ``gap_probes``: while a marker is missing, its nearest marker that is seen throughout the
   gap, hidden over the same frames (longest gaps first, while the validation frames keep
-  enough markers). Self-validation by shifted gaps (``kernels.ensemble``) measures a
+  enough markers). Self-validation by shifted gaps (``adaptive.ensemble``) measures a
   marker's estimators at other times; a gap that falls on an unusual movement is harder for
   some estimators than for others, and only a probe at the same frames sees that.
 - ``gap_factors``: per estimator and real gap, the probe's mean squared error over the error
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_core.kernels.ensemble import ErrorModel, gap_ids
-from mocap_core.take import gap_runs
+from mocap_core.adaptive.ensemble import ErrorModel, gap_ids
+from mocap_core.kernels.gaps import gap_runs
 
 
 def mean_pose_distances(mean_pose: np.ndarray) -> np.ndarray:

@@ -2,13 +2,13 @@
 the take itself; spline for very short gaps; a standard deviation for every filled sample.
 
 1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of the take's poses fitted by
-   EM with the missing samples handled exactly (``kernels.precision``), the trained model's mean and covariance a
+   EM with the missing samples handled exactly (``adaptive.precision``), the trained model's mean and covariance a
    conjugate prior worth ``prior_frames`` frames; each missing sample gets its conditional mean. Continuity
    (``kernels.continuity``): the same estimate made at the observed gap borders as if missing there; its residuals
    interpolated across the gap and added (not where more than ``border_max_missing_share`` of the markers are
    missing). Model std: the conditional one, scaled by the border residuals, shrunk near the borders
    (``residual_time_s``), times ``std_inflation``.
-2. Affine (``barycentric_estimator``, ``kernels.barycentric``): the fixed-weight affine combination of the
+2. Affine (``barycentric_estimator``, ``adaptive.barycentric``): the fixed-weight affine combination of the
    ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body, no body frame.
 3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid partners carry the marker
    across the gap by a weighted least-squares rigid motion from each border (as Vicon's, Qualisys' rigid-body fill).
@@ -17,20 +17,20 @@ the take itself; spline for very short gaps; a standard deviation for every fill
    for ``take_pca_iterations``, without the coordinates whose distance weight is below ``take_pca_min_weight``).
    Markers the take never shows (``placement_estimator``): where the training takes wear them in the frame of three
    partners (``kernels.placement``).
-6. Self-validation (``kernels.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time, hides
+6. Self-validation (``adaptive.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time, hides
    observed samples; the estimators' errors there, binned by distance from the gap borders, per marker and against
    each one's per-sample guide, give the minimum-variance combination weights and the calibrated std
-   (``calibration``; ``spread_guide``: a per-gap factor from how much the estimators disagree, ``kernels.calibration``;
+   (``calibration``; ``spread_guide``: a per-gap factor from how much the estimators disagree, ``adaptive.calibration``;
    ``robust_gap_weights``: a member far from the others over a real gap loses weight there). The take's EM starts
-   from the validation take's model (``warm_em_iterations``; ``accelerated_em``: SQUAREM, ``kernels.precision``).
-   Gap probes (``gap_probes``, ``kernels.probes``): while a marker is missing, its nearest seen marker (in the
+   from the validation take's model (``warm_em_iterations``; ``accelerated_em``: SQUAREM, ``adaptive.precision``).
+   Gap probes (``gap_probes``, ``adaptive.probes``): while a marker is missing, its nearest seen marker (in the
    trained mean pose) is hidden too in the validation take (while frames keep at least ``1 - probe_max_missing_share``
    of the markers); the errors there scale the variances over that very gap (shrunk to 1 with ``probe_prior_gaps``
    pseudo gaps). ``validation_frames`` (default off): self-validation on every k-th frame, at most that many.
    Markers the take never shows get an error model of their own, by hiding for the whole take the seen marker
    nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
-   ``n_threads``: the passes overlap on helper threads (identical fills; ``fillers.adaptive_pass``). Every member's
-   offset at the gap borders decays into the gap over ``border_offset_s`` (``kernels.border_offsets``; 0: off).
+   ``n_threads``: the passes overlap on helper threads (identical fills; ``adaptive.passes``). Every member's
+   offset at the gap borders decays into the gap over ``border_offset_s`` (``adaptive.border_offsets``; 0: off).
 7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps. benchmarks/ablation.py measures
    these switches and ``use_take_statistics``, ``border_correction``, ``error_guides``."""
 
@@ -42,19 +42,19 @@ from concurrent.futures import Executor
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from mocap_core.fillers.adaptive_pass import InlineExecutor, PendingPass, combine_split, executor_for
+from mocap_core.adaptive.barycentric import barycentric_fill
+from mocap_core.adaptive.calibration import fit_error_model
+from mocap_core.adaptive.ensemble import distance_bins, gap_ids, validation_mask, validation_rows
+from mocap_core.adaptive.passes import InlineExecutor, PendingPass, combine_split, executor_for
+from mocap_core.adaptive.precision import fit_gaussian_map
+from mocap_core.adaptive.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.fillers.trial_pca import TrialPCAFiller
-from mocap_core.kernels.barycentric import barycentric_fill
 from mocap_core.kernels.body_frame import to_world
-from mocap_core.kernels.calibration import fit_error_model
 from mocap_core.kernels.continuity import bridge_factor, correct_borders
-from mocap_core.kernels.ensemble import distance_bins, gap_ids, validation_mask, validation_rows
 from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.placement import place_unseen
-from mocap_core.kernels.precision import fit_gaussian_map
-from mocap_core.kernels.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
 from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
@@ -262,7 +262,7 @@ class AdaptiveFiller(BodyPoseFiller):
 
     def _validated(self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps: int = 0, robust=True):
         """The estimators' error model measured on ``hidden`` observed samples of ``take`` filled by ``checked``
-        (None without any); with ``probed`` (``kernels.probes.gap_probes``), the factors of the ``n_gaps`` real
+        (None without any); with ``probed`` (``adaptive.probes.gap_probes``), the factors of the ``n_gaps`` real
         gaps. ``robust``: False for never-seen markers, whose one gap is the whole take (measured worse there)."""
         estimates, checked_guide, _, _ = checked.result(self.error_guides)
         t, i = np.nonzero(hidden)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap_core.kernels.border_offsets import gap_borders, remove_border_offsets
-from mocap_core.kernels.ensemble import ErrorModel
+from mocap_core.adaptive.border_offsets import gap_borders, remove_border_offsets
+from mocap_core.adaptive.ensemble import ErrorModel
 from mocap_core.take import Take
 
 
@@ -66,7 +66,7 @@ class PendingPass:
 
     def result(self, guides: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
         """(K, frames, markers, 3) estimates of the missing samples (NaN where a member has none;
-        with ``offset_frames``, ``kernels.border_offsets`` applied), (K, frames, markers) guides
+        with ``offset_frames``, ``adaptive.border_offsets`` applied), (K, frames, markers) guides
         (NaN = none; all NaN without ``guides``), the Gaussian's std and model."""
         observed = self.take.observed
         out, guide = [self.world], [self.std**2]
@@ -95,7 +95,7 @@ def combine_split(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``error_model.combine`` of the samples, those of every other marker (by sample count) on
     ``pool``. A sample's combination depends on its own gap only, so the halves equal the whole
-    up to round-off, provided no gap holds samples of two markers (``kernels.ensemble.gap_ids``)."""
+    up to round-off, provided no gap holds samples of two markers (``adaptive.ensemble.gap_ids``)."""
     counts = np.bincount(markers)
     on_helper = np.zeros(len(counts), dtype=bool)
     on_helper[np.argsort(-counts, kind="stable")[1::2]] = True

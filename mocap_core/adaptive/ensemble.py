@@ -22,7 +22,7 @@ combine the estimators by their measured error covariance (after Tits et al. 201
    ``w = (S R S)^-1 1 / 1^T (S R S)^-1 1``, clipped at 0 and renormalised (no extrapolation
    beyond the estimators), and variance ``w^T S R S w``. An estimator without an estimate at
    a sample gets no weight there.
-5. Calibration of the combined variance: ``kernels.calibration``.
+5. Calibration of the combined variance: ``adaptive.calibration``.
 """
 
 from __future__ import annotations
@@ -31,9 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.adaptive.scaled_correlation import ScaledCorrelation, pairwise_correlation
 from mocap_core.kernels.continuity import pinned_distance
-from mocap_core.kernels.scaled_correlation import ScaledCorrelation, pairwise_correlation
-from mocap_core.take import gap_runs
+from mocap_core.kernels.gaps import gap_runs
 
 _BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
 N_BINS = len(_BIN_EDGES_S) + 1  # distance bins of the error model

@@ -1,4 +1,4 @@
-"""Calibration of the self-validated combination (``kernels.ensemble``): the reported standard
+"""Calibration of the self-validated combination (``adaptive.ensemble``): the reported standard
 deviation is the one measured on this take's validation gaps.
 
 1. Per distance bin, the mean squared normalised error of the combination on the validation
@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_core.kernels.ensemble import N_BINS, ErrorModel, error_statistics, fill_empty_bins
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, error_statistics, fill_empty_bins
 
 CALIBRATIONS = ("geometric", "in-sample", "cross-fitted", "shares")
 MIN_SPREAD_GAPS = 8  # validation gaps needed to fit the spread guide
