@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import DATA, machine, subject_of
 
 from mocap_core import CMU41, LiuMcMillanFiller
-from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.members import MEMBER_NAMES, members_without
 from mocap_core.evaluation.scoring import evaluate, matched_ratio
 from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from mocap_core.fillers.registry import build_filler, check_settings
@@ -37,41 +37,38 @@ from mocap_core.io.model_store import load_model, save_model
 from mocap_core.kernels.placement import fit_placements
 from mocap_core.markerset import PIG59
 
+
+def _members(*names: str) -> str:
+    """``members`` in the text form of ``--set`` (checked by the parameter channel)."""
+    return ",".join(names)
+
+
+# each part alone on top of the trained prior's Gaussian
 _BASE = dict(
+    members=_members("gaussian"),
     use_take_statistics=False,
     border_correction=False,
     short_gap_s=0.0,
-    rigid_bridging=False,
-    prior_estimator=False,
-    barycentric_estimator=False,
-    take_pca_estimator=False,
-    placement_estimator=False,
     border_offset_s=0.0,
 )
 VARIANTS = {
-    # each part alone on top of the trained prior's Gaussian
     "prior only": _BASE,
     "take statistics alone": _BASE | dict(use_take_statistics=True),
     "border continuity alone": _BASE | dict(border_correction=True),
     "short-gap spline alone": _BASE | dict(short_gap_s=0.1),
-    "rigid bridging alone": _BASE | dict(rigid_bridging=True, self_validation=False),
-    "rigid + self-validation alone": _BASE | dict(rigid_bridging=True),
-    "affine + self-validation alone": _BASE | dict(barycentric_estimator=True),
-    "take PCA + self-validation alone": _BASE | dict(take_pca_estimator=True),
-    "learnt placement + self-validation alone": _BASE | dict(placement_estimator=True),
+    "rigid bridging alone": _BASE | dict(members=_members("gaussian", "rigid"), self_validation=False),
+    **{
+        f"{name} + self-validation alone": _BASE | dict(members=_members("gaussian", name)) for name in MEMBER_NAMES[1:]
+    },
     "border offsets alone": _BASE | dict(border_offset_s=0.25),
     # the full filler without one part
-    "session 2 default: no affine or take PCA": dict(barycentric_estimator=False, take_pca_estimator=False),
-    "no affine estimator": dict(barycentric_estimator=False),
-    "no take PCA estimator": dict(take_pca_estimator=False),
-    "no rigid bridging": dict(rigid_bridging=False),
+    **{f"no {name}": dict(members=_members(*members_without(name))) for name in MEMBER_NAMES[1:]},
+    "no affine or take-pca": dict(members=_members(*members_without("affine", "take-pca"))),
     "no gap probes": dict(gap_probes=False),
     "no spread guide": dict(spread_guide=False),
     "no robust gap weights": dict(robust_gap_weights=False),
     "no self-validation": dict(self_validation=False),
     "no error guides": dict(error_guides=False),
-    "no prior model's estimate": dict(prior_estimator=False),
-    "no learnt placement": dict(placement_estimator=False),
     "no border offsets": dict(border_offset_s=0.0),
     "adaptive": {},
 }
@@ -132,7 +129,7 @@ def main() -> int:
         for name in filter(None, args.baselines.split(",")):
             methods[name] = build_filler(name, liu)
         for variant in args.variants.split(","):
-            methods[variant] = AdaptiveFiller(prior_model=liu, **(VARIANTS[variant] | extra))
+            methods[variant] = build_filler("adaptive", liu, VARIANTS[variant] | extra)
         order = list(methods)
         res = evaluate(
             [takes[n] for n in held],

@@ -33,6 +33,7 @@ from ablation import trained_prior
 from common import DATA, subject_of
 
 from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.members import members_without
 from mocap_core.evaluation.scoring import scenarios
 from mocap_core.fillers.parameters import parse_int_list
 from mocap_core.io.c3d import read_take
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
         placements = prior.body_space_.placements
         unweighted = dataclasses.replace(placements, take_local=None)
         fillers = {
-            "adaptive without it": AdaptiveFiller(prior_model=prior, placement_estimator=False),
+            "adaptive without it": AdaptiveFiller(prior_model=prior, members=members_without("placement")),
             "adaptive": AdaptiveFiller(prior_model=prior),
         }
         for name, take in own:

@@ -7,6 +7,7 @@ from scipy.stats import spearmanr
 from mocap_core import CMU41, SplineInterpolationFiller
 from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.adaptive.ensemble import validation_mask
+from mocap_core.adaptive.members import members_without
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller
@@ -14,13 +15,7 @@ from mocap_core.kernels.continuity import bridge_factor
 from mocap_core.kernels.rigid import nearest_rotation, rigid_bridge
 
 # the take's Gaussian with its model std, no other estimator and no self-validation
-_GAUSSIAN_ONLY = dict(
-    rigid_bridging=False,
-    barycentric_estimator=False,
-    take_pca_estimator=False,
-    prior_estimator=False,
-    placement_estimator=False,
-)
+_GAUSSIAN_ONLY = dict(members=("gaussian",))
 
 
 def _gapped(take, n_missing, seed=0):
@@ -235,5 +230,5 @@ def test_a_take_whose_only_gaps_are_whole_markers_still_combines_the_estimators(
 
     # without the learnt placement, which the proxies cannot judge for RTHI (worn differently by
     # each subject: 93 -> 107 mm here; tests/test_placement.py measures where it helps)
-    ours, gaussian = rmse(placement_estimator=False), rmse(**_GAUSSIAN_ONLY)
+    ours, gaussian = rmse(members=members_without("placement")), rmse(**_GAUSSIAN_ONLY)
     assert ours < 0.97 * gaussian, (ours, gaussian)

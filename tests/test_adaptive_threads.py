@@ -39,7 +39,7 @@ def test_executors_run_where_they_say():
 
 
 def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_takes, monkeypatch):
-    import mocap_core.adaptive.filler as adaptive
+    import mocap_core.adaptive.members as adaptive
 
     def broken(*args, **kwargs):
         raise RuntimeError("rigid bridging failed")
@@ -70,7 +70,7 @@ def test_the_final_combination_in_halves_by_marker_equals_the_whole():
     """``combine_split`` combines every other marker's samples on a helper; with robust gap
     weights, the spread guide and a guide slope on, each sample's result depends on its own
     gap only, so the halves must give the whole combination (to round-off)."""
-    from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
+    from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples
     from mocap_core.adaptive.passes import combine_split
 
     rng = np.random.default_rng(3)
@@ -94,10 +94,11 @@ def test_the_final_combination_in_halves_by_marker_equals_the_whole():
     estimates[3, ::4] = np.nan
     guide = np.vstack([rng.uniform(0.5, 20.0, (2, s)), np.full((2, s), np.nan)])
     scale = rng.uniform(0.5, 2.0, (k, s))
-    whole = model.combine(estimates, bins, markers, guide, scale, gaps)
+    samples = Samples(estimates, bins, markers, guide, scale, gaps)
+    whole = model.combine(samples)
     with executor_for(2) as pool:
         for executor in (pool, InlineExecutor()):
-            halves = combine_split(executor, model, estimates, bins, markers, guide, scale, gaps)
+            halves = combine_split(executor, model, samples)
             for a, b in zip(whole, halves, strict=True):
                 np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
     assert np.isfinite(whole[1]).all()
@@ -116,9 +117,9 @@ def test_the_fill_is_the_same_with_the_combination_in_one_piece(liu_model_small,
     halves = AdaptiveFiller(prior_model=liu_model_small).fill(case)
     calls = []
 
-    def at_once(pool, error_model, *args):
-        calls.append(len(args[1]))
-        return error_model.combine(*args)
+    def at_once(pool, error_model, samples):
+        calls.append(len(samples.bins))
+        return error_model.combine(samples)
 
     monkeypatch.setattr(adaptive, "combine_split", at_once)
     whole = AdaptiveFiller(prior_model=liu_model_small).fill(case)

@@ -4,6 +4,7 @@ from scipy.spatial.transform import Rotation
 from mocap_core import CMU41
 from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.adaptive.barycentric import affine_weights, barycentric_fill, second_moments
+from mocap_core.adaptive.members import members_without
 from mocap_core.adaptive.passes import InlineExecutor
 from mocap_core.adaptive.precision import fit_gaussian_map
 from mocap_core.evaluation.protocol import rmse_per_marker
@@ -33,11 +34,7 @@ def test_weights_sum_to_one_and_fit_a_rigid_head_better_than_the_gaussian(liu_mo
     assert not np.isnan(estimate[removed]).any()
     gaussian = AdaptiveFiller(
         prior_model=liu_model_small,
-        rigid_bridging=False,
-        barycentric_estimator=False,
-        take_pca_estimator=False,
-        prior_estimator=False,
-        placement_estimator=False,
+        members=("gaussian",),
         border_correction=False,
     ).fill(gapped)
     affine_rmse = rmse_per_marker(take.positions, estimate, removed)
@@ -68,10 +65,11 @@ def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_mod
     gapped = held_out.with_missing(removed)
 
     def rmse(**params):
-        estimate = AdaptiveFiller(prior_model=liu_model, take_pca_estimator=False, **params).fill(gapped)
+        estimate = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
         return rmse_per_marker(held_out.positions, estimate.take.positions, removed)
 
-    with_affine, without = rmse(), rmse(barycentric_estimator=False)
+    with_affine = rmse(members=members_without("take-pca"))
+    without = rmse(members=members_without("take-pca", "affine"))
     assert with_affine < 0.95 * without, (with_affine, without)
 
 
@@ -85,9 +83,12 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     removed = np.zeros(take.observed.shape, dtype=bool)
     removed[:, CMU41.index("RTHI")] = True
     gapped = take.with_missing(removed & take.observed)
-    filler = AdaptiveFiller(prior_model=liu_model_small, take_pca_estimator=False).fit()
-    pending = filler._start_pass(gapped, distance_spread(gapped.positions), InlineExecutor())
-    estimates, _, _, _ = pending.result()
+    filler = AdaptiveFiller(prior_model=liu_model_small, members=members_without("take-pca")).fit()
+    members = filler.active_members()
+    pending = filler._start_pass(members, gapped, distance_spread(gapped.positions), InlineExecutor())
+    result = pending.result()
+    assert result.names == ("gaussian", "affine", "rigid", "prior", "placement")
+    estimates = result.estimates
     t, i = np.nonzero(removed & take.observed)
     errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()

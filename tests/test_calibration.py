@@ -29,7 +29,7 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
 
 
 def test_the_guide_factor_is_the_power_of_the_guide_over_its_centre_per_member():
-    """``ErrorModel._adjust`` skips the members without a slope; the others get (q / centre) ** g,
+    """``ErrorModel.guide_factors`` skips the members without a slope; the others get (q / centre) ** g,
     1 where q is missing or not positive."""
     from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
 
@@ -46,5 +46,5 @@ def test_the_guide_factor_is_the_power_of_the_guide_over_its_centre_per_member()
     expected = (guide / centre[:, bins]) ** exponent[:, None]
     expected[0, :5] = 1.0
     expected[2, 5:8] = 1.0
-    np.testing.assert_allclose(model._adjust(bins, guide), expected, rtol=1e-14)
-    np.testing.assert_allclose(model._adjust(bins, guide, [2]), expected[2:], rtol=1e-14)
+    np.testing.assert_allclose(model.guide_factors(bins, guide), expected, rtol=1e-14)
+    np.testing.assert_allclose(model.guide_factors(bins, guide, [2]), expected[2:], rtol=1e-14)

@@ -7,7 +7,8 @@ import pytest
 
 from mocap_core import CMU41
 from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples
+from mocap_core.adaptive.members import members_without
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.io.model_store import ModelFileError, load_model, save_model
 from mocap_core.kernels.placement import fit_placements, place_unseen
@@ -49,7 +50,7 @@ def test_adaptive_places_a_never_seen_marker_better_with_the_learnt_placement(li
         result = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
         return rmse_per_marker(held_out.positions, result.take.positions, removed)
 
-    with_placement, without = rmse(), rmse(placement_estimator=False)
+    with_placement, without = rmse(), rmse(members=members_without("placement"))
     assert with_placement < 0.8 * without, (with_placement, without)
 
 
@@ -87,7 +88,7 @@ def test_a_model_saved_without_placements_fills_without_them(tmp_path, liu_model
     take = sample_takes["85_02.c3d"]
     gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 5, 120, 0) & take.observed)
     filler = AdaptiveFiller(prior_model=model)
-    assert "placement" not in filler.fit()._members()
+    assert "placement" not in [member.name for member in filler.fit().active_members()]
     assert filler.fill(gapped).filled.any()
 
 
@@ -113,9 +114,9 @@ def test_an_estimator_without_estimates_leaves_the_combination_unchanged():
 
     estimates = rng.normal(size=(k, s, 3)) * 10
     guide = np.full((k, s), np.nan)
-    three = model(3).combine(estimates, bins, markers, guide)
+    three = model(3).combine(Samples(estimates, bins, markers, guide))
     with_idle = np.concatenate([estimates, np.full((1, s, 3), np.nan)])
-    four = model(4).combine(with_idle, bins, markers, np.full((4, s), np.nan))
+    four = model(4).combine(Samples(with_idle, bins, markers, np.full((4, s), np.nan)))
     np.testing.assert_allclose(four[0], three[0], rtol=1e-9)
     np.testing.assert_allclose(four[1], three[1], rtol=1e-9)
     # the best estimator (variance 4) carries most of the weight, as minimum variance says
@@ -137,9 +138,9 @@ def test_the_combination_in_parts_equals_the_combination_at_once(monkeypatch):
     estimates[1, ::3] = np.nan  # a member missing at some samples
     estimates[:, 7] = np.nan  # and a sample no member estimates
     guide, gaps = np.full((k, s), np.nan), np.repeat(np.arange(50), 10)
-    whole = model.combine_with_spread(estimates, bins, markers, guide, gaps=gaps)
+    whole = model.combine_with_spread(Samples(estimates, bins, markers, guide, gaps=gaps))
     monkeypatch.setattr(ensemble, "COMBINE_CHUNK", 37)
-    parts = model.combine_with_spread(estimates, bins, markers, guide, gaps=gaps)
+    parts = model.combine_with_spread(Samples(estimates, bins, markers, guide, gaps=gaps))
     for a, b in zip(whole, parts, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
     assert np.isnan(whole[0][7]).all() and np.isnan(whole[1][7])

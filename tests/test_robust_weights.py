@@ -3,7 +3,7 @@
 import numpy as np
 
 from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 
 
@@ -19,14 +19,14 @@ def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():
     estimates = rng.normal(size=(k, s, 3)) * 2.0  # errors around the truth, 0
     estimates[2, :per_gap] += 100.0
     guide = np.full((k, s), np.nan)
-    plain = ErrorModel(*args).combine(estimates, bins, markers, guide, gaps=gaps)
-    robust = ErrorModel(*args, robust_gaps=True).combine(estimates, bins, markers, guide, gaps=gaps)
+    plain = ErrorModel(*args).combine(Samples(estimates, bins, markers, guide, gaps=gaps))
+    robust = ErrorModel(*args, robust_gaps=True).combine(Samples(estimates, bins, markers, guide, gaps=gaps))
     off, fine = slice(0, per_gap), slice(per_gap, s)
     assert np.abs(robust[0][off]).mean() < 0.1 * np.abs(plain[0][off]).mean()
     # where the members agree as their error model expects, the weights barely move
     assert np.abs(robust[0][fine] - plain[0][fine]).mean() < 0.25 * np.abs(plain[0][fine]).mean()
     assert np.abs(robust[0][fine]).mean() < 1.1 * np.abs(plain[0][fine]).mean()
-    without_gaps = ErrorModel(*args, robust_gaps=True).combine(estimates, bins, markers, guide)
+    without_gaps = ErrorModel(*args, robust_gaps=True).combine(Samples(estimates, bins, markers, guide))
     np.testing.assert_array_equal(without_gaps[0], plain[0])
 
 

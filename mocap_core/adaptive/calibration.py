@@ -17,9 +17,11 @@ deviation is the one measured on this take's validation gaps.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, error_statistics, fill_empty_bins
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples, error_statistics, fill_empty_bins
 
 CALIBRATIONS = ("geometric", "in-sample", "cross-fitted", "shares")
 MIN_SPREAD_GAPS = 8  # validation gaps needed to fit the spread guide
@@ -28,11 +30,7 @@ SHARE_SCALES = np.linspace(0.8, 1.2, 41)  # factors of the std tried by ``share_
 
 
 def fit_error_model(
-    errors: np.ndarray,
-    bins: np.ndarray,
-    markers: np.ndarray,
-    runs: np.ndarray,
-    guide: np.ndarray,
+    errors: Samples,
     n_markers: int,
     prior_gaps: float,
     calibration: str = "geometric",
@@ -40,46 +38,44 @@ def fit_error_model(
     spread: bool = True,
     robust_gaps: bool = False,
 ) -> ErrorModel | None:
-    """``errors`` (K, s, 3) of K estimators at s validation samples (NaN where an estimator
-    had none), with each sample's bin, marker, validation gap (``runs``, an id per gap) and
-    each estimator's per-sample guide to its error variance (``guide`` (K, s): the model
-    variance of the Gaussian, the donors' rigidity residual of the rigid fit; NaN = none).
-    None when there are no validation samples. The guide enters as ``(guide / its bin's
-    geometric mean) ** g``, g the within-bin regression slope of log squared error on log
-    guide (clipped to [0, 1]). A marker's factor averages its gaps (errors within one gap are
-    one smooth curve, not independent samples), shrunk to 1 with ``prior_gaps`` pseudo gaps.
-    ``calibrated`` (s,) marks the samples the calibration is measured on (default: all);
-    ``spread``: fit the spread guide; ``robust_gaps``: see ``ErrorModel.combine`` (on while
-    the calibration is measured too, so that it measures the combination used)."""
+    """The calibrated error model of K members from their ``errors`` (``estimates`` (K, s, 3)
+    at s validation samples, NaN where a member had none), with each sample's bin, marker,
+    validation gap (``gaps``, an id per gap) and each member's per-sample guide to its error
+    variance (the model variance of the Gaussian, the donors' rigidity residual of the rigid
+    fit; NaN = none). None when there are no validation samples. The guide enters as
+    ``(guide / its bin's geometric mean) ** g``, g the within-bin regression slope of log
+    squared error on log guide (clipped to [0, 1]). A marker's factor averages its gaps
+    (errors within one gap are one smooth curve, not independent samples), shrunk to 1 with
+    ``prior_gaps`` pseudo gaps. ``calibrated`` (s,) marks the samples the calibration is
+    measured on (default: all); ``spread``: fit the spread guide; ``robust_gaps``: see
+    ``ErrorModel.combine`` (on while the calibration is measured too, so that it measures the
+    combination used)."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
-    if errors.shape[1] == 0:
+    if errors.estimates.shape[1] == 0:
         return None
-    model = error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps)
-    model.robust_gaps = robust_gaps
+    runs = errors.gaps
+    model = error_statistics(errors, n_markers, prior_gaps, robust_gaps)
     halves = []  # (error model of every other validation gap, the samples of the rest)
     if runs.max() + 1 >= 4:
         for parity in (0, 1):
             fit, test = runs % 2 != parity, runs % 2 == parity
-            args = errors[:, fit], bins[fit], markers[fit], runs[fit], guide[:, fit], n_markers, prior_gaps
-            half = error_statistics(*args)
-            half.robust_gaps = robust_gaps
-            halves.append((half, test))
-    samples = errors, bins, markers, guide, runs
+            halves.append((error_statistics(errors.rows(fit), n_markers, prior_gaps, robust_gaps), test))
     if spread and halves:
-        fit_spread(model, halves, *samples)
-    c = np.ones(errors.shape[1], dtype=bool) if calibrated is None else calibrated
-    in_sample = _normalised_errors(model, c, *samples)
-    model.calibration = _calibration(*_square_sums(*in_sample))
-    parts = [(in_sample, model.calibration)]  # normalised errors and the factor that scales them
+        exponent, centre = fit_spread(halves, errors)
+        model = dataclasses.replace(model, spread_exponent=exponent, spread_centre=centre)
+    c = np.ones(errors.estimates.shape[1], dtype=bool) if calibrated is None else calibrated
+    in_sample = _normalised_errors(model, errors.rows(c))
+    factor = _calibration(*_square_sums(*in_sample))
+    parts = [(in_sample, factor)]  # normalised errors and the factor that scales them
     if halves and calibration != "in-sample":
-        crossed, cross_fitted = _cross_fitted_calibration(model, halves, c, *samples)
+        crossed, cross_fitted = _cross_fitted_calibration(model, halves, c, errors)
         parts += [(errors_of_half, crossed) for errors_of_half in cross_fitted]
-        model.calibration = crossed if calibration == "cross-fitted" else np.sqrt(model.calibration * crossed)
+        factor = crossed if calibration == "cross-fitted" else np.sqrt(factor * crossed)
     if calibration == "shares":
-        scaled = [z / np.sqrt(factor[b])[:, None] for (z, b), factor in parts]  # each a mean square of 1
-        model.calibration = model.calibration * share_scale(np.concatenate(scaled)) ** 2
-    return model
+        scaled = [z / np.sqrt(f[b])[:, None] for (z, b), f in parts]  # each a mean square of 1
+        factor = factor * share_scale(np.concatenate(scaled)) ** 2
+    return dataclasses.replace(model, calibration=factor)
 
 
 def share_scale(normalised: np.ndarray) -> float:
@@ -97,16 +93,16 @@ def share_scale(normalised: np.ndarray) -> float:
     return float(SHARE_SCALES[np.argmin(deviation)])
 
 
-def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) -> None:
-    """Set ``model``'s spread exponent and centre from the validation ``errors``, each half's
-    gaps judged by the error model of the other half (fitted in sample, the marker factors
-    absorb a gap's errors); left at 0 and 1 with fewer than ``MIN_SPREAD_GAPS`` usable gaps."""
+def fit_spread(halves, errors: Samples) -> tuple[float, float]:
+    """The spread exponent and centre from the validation ``errors``, each half's gaps judged
+    by the error model of the other half (fitted in sample, the marker factors absorb a gap's
+    errors); 0 and 1 with fewer than ``MIN_SPREAD_GAPS`` usable gaps."""
     x, y = [], []
     for half, test in halves:
-        samples = errors[:, test], bins[test], markers[test], guide[:, test]
-        combined, variance, ratio = half.combine_with_spread(*samples, gaps=runs[test])  # errors combine linearly
+        part = errors.rows(test)
+        combined, variance, ratio = half.combine_with_spread(part)  # errors combine linearly
         z2 = (combined**2).mean(axis=1) / variance
-        _, index = np.unique(runs[test], return_inverse=True)
+        _, index = np.unique(part.gaps, return_inverse=True)
         index = index.ravel()
         ok = np.isfinite(z2)
         count = np.bincount(index[ok], minlength=index.max() + 1)
@@ -118,19 +114,18 @@ def fit_spread(model: ErrorModel, halves, errors, bins, markers, guide, runs) ->
         y.append(np.log(mean_z2[use]))
     x, y = np.concatenate(x), np.concatenate(y)
     if len(x) < MIN_SPREAD_GAPS:
-        return
+        return 0.0, 1.0
     dx = x - x.mean()
     slope = float((dx * (y - y.mean())).sum() / max(float((dx * dx).sum()), 1e-12))
-    model.spread_exponent, model.spread_centre = float(np.clip(slope, 0.0, 1.0)), float(np.exp(x.mean()))
+    return float(np.clip(slope, 0.0, 1.0)), float(np.exp(x.mean()))
 
 
-def _normalised_errors(model: ErrorModel, use, errors, bins, markers, guide, runs) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) errors of ``model``'s combination at samples ``use`` over its std, and (n,) their
-    bins (samples without a combination left out)."""
-    samples = errors[:, use], bins[use], markers[use], guide[:, use]
-    combined, variance = model.combine(*samples, gaps=runs[use])  # errors combine linearly
+def _normalised_errors(model: ErrorModel, errors: Samples) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) errors of ``model``'s combination at the samples ``errors`` over its std, and (n,)
+    their bins (samples without a combination left out)."""
+    combined, variance = model.combine(errors)  # errors combine linearly
     ok = ~np.isnan(variance)
-    return combined[ok] / np.sqrt(variance[ok])[:, None], bins[use][ok]
+    return combined[ok] / np.sqrt(variance[ok])[:, None], errors.bins[ok]
 
 
 def _square_sums(normalised: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,15 +141,15 @@ def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
-def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, *samples) -> tuple[np.ndarray, list]:
+def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, errors: Samples) -> tuple[np.ndarray, list]:
     """Calibration measured out of sample: the error model of every other validation gap
     normalises the errors of the rest, and the other way round (fitted in sample, the weights
     and marker factors explain their own errors and the std comes out too small). Also each
     half's normalised errors and bins."""
     sums, counts, cross_fitted = np.zeros(N_BINS), np.zeros(N_BINS), []
     for half, test in halves:
-        half.spread_exponent, half.spread_centre = full.spread_exponent, full.spread_centre
-        cross_fitted.append(_normalised_errors(half, test & calibrated, *samples))
+        half = dataclasses.replace(half, spread_exponent=full.spread_exponent, spread_centre=full.spread_centre)
+        cross_fitted.append(_normalised_errors(half, errors.rows(test & calibrated)))
         part_sums, part_counts = _square_sums(*cross_fitted[-1])
         sums += part_sums
         counts += part_counts

@@ -82,7 +82,34 @@ def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:
     return np.searchsorted(_BIN_EDGES_S * frame_rate, pinned_distance(observed))
 
 
-@dataclass
+@dataclass(frozen=True)
+class Samples:
+    """The members' estimates (or errors) at s samples, with what the error model needs of each sample."""
+
+    estimates: np.ndarray  # (K, s, 3) NaN where a member has none
+    bins: np.ndarray  # (s,) distance bin (``distance_bins``)
+    markers: np.ndarray  # (s,) marker
+    guide: np.ndarray  # (K, s) each member's per-sample guide to its error variance (NaN = none)
+    scale: np.ndarray | None = None  # (K, s) factors of the variances (probes' gap factors)
+    gaps: np.ndarray | None = None  # (s,) the gap of every sample
+
+    def arrays(self) -> tuple:
+        """(estimates, bins, markers, guide, scale, gaps), not copied."""
+        return self.estimates, self.bins, self.markers, self.guide, self.scale, self.gaps
+
+    def rows(self, index: np.ndarray) -> Samples:
+        """The samples ``index`` (a boolean mask or indices)."""
+        return Samples(
+            self.estimates[:, index],
+            self.bins[index],
+            self.markers[index],
+            self.guide[:, index],
+            None if self.scale is None else self.scale[:, index],
+            None if self.gaps is None else self.gaps[index],
+        )
+
+
+@dataclass(frozen=True)
 class ErrorModel:
     bin_mse: np.ndarray  # (K, bins) per-axis mean squared error per estimator and bin
     marker_factor: np.ndarray  # (K, markers)
@@ -96,29 +123,23 @@ class ErrorModel:
 
     def variances(self, bins: np.ndarray, markers: np.ndarray, guide: np.ndarray) -> np.ndarray:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
-        return self.bin_mse[:, bins] * self.marker_factor[:, markers] * self._adjust(bins, guide)
+        return _variances(self.bin_mse, self.marker_factor, self.exponent, self.guide_centre, bins, markers, guide)
 
-    def _adjust(self, bins: np.ndarray, guide: np.ndarray, rows=None) -> np.ndarray:
+    def guide_factors(self, bins: np.ndarray, guide: np.ndarray, rows=None) -> np.ndarray:
         """(K, s), or the estimators ``rows`` of it, ``(guide / centre) ** g`` (1 where g is 0 or no guide)."""
-        rows = range(len(self.exponent)) if rows is None else rows
-        out = np.ones((len(rows), len(bins)))
-        for at, e in enumerate(rows):
-            if self.exponent[e] != 0.0:  # most members: no guide, or no slope on it
-                rel = guide[e] / self.guide_centre[e, bins]
-                out[at] = np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** self.exponent[e]
-        return out
+        return _guide_factors(self.exponent, self.guide_centre, bins, guide, rows)
 
-    def combine(self, estimates, bins, markers, guide, scale=None, gaps=None) -> tuple[np.ndarray, np.ndarray]:
-        """``estimates`` (K, s, 3), NaN where an estimator has none, and each estimator's
-        per-sample guide (K, s) -> (s, 3) combined estimate and (s,) calibrated per-axis
-        variance (NaN where no estimator has one); ``scale`` (K, s) multiplies the variances;
-        with ``gaps`` (s,), the gap of every sample, the variance is also scaled by the gap's
-        disagreement ratio to the power ``spread_exponent``; with ``robust_gaps``, a member that
-        deviates from a first combination over a gap more than its error model expects has its
-        variances there scaled up by that ratio (``_robust_scale``) before the combination."""
+    def combine(self, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
+        """(s, 3) combined estimate and (s,) calibrated per-axis variance of ``samples`` (NaN
+        where no member has an estimate); ``samples.scale`` multiplies the variances; with
+        ``samples.gaps``, the variance is also scaled by the gap's disagreement ratio to the
+        power ``spread_exponent``, and with ``robust_gaps``, a member that deviates from a first
+        combination over a gap more than its error model expects has its variances there scaled
+        up by that ratio (``_robust_scale``) before the combination."""
+        estimates, bins, markers, guide, scale, gaps = samples.arrays()
         if self.robust_gaps and gaps is not None and len(gaps):
             scale = self._robust_scale(estimates, bins, markers, guide, scale, gaps)
-        combined, variance, ratio = self.combine_with_spread(
+        combined, variance, ratio = self._combine_with_spread(
             estimates, bins, markers, guide, scale, gaps if self.spread_exponent > 0 else None
         )
         if ratio is not None:
@@ -145,11 +166,14 @@ class ErrorModel:
             ratio = np.where(exp_sum > 0, obs_sum / exp_sum, 1.0)
         return base * np.maximum(ratio, 1.0)[:, index]
 
-    def combine_with_spread(self, estimates, bins, markers, guide, scale=None, gaps=None):
-        """``combine`` without the spread guide, and (s,) for every sample its gap's
-        disagreement ratio (None without ``gaps``): how far the estimators spread around
-        their combination (weighted mean squared deviation) over how far their error model
-        expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has an estimate."""
+    def combine_with_spread(self, samples: Samples) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``combine`` without the spread guide and the robust weights, and (s,) for every sample
+        its gap's disagreement ratio (None without ``samples.gaps``): how far the estimators
+        spread around their combination (weighted mean squared deviation) over how far their
+        error model expects them to (``sum_e w_e S_ee - w^T S w``); NaN where only one has one."""
+        return self._combine_with_spread(*samples.arrays())
+
+    def _combine_with_spread(self, estimates, bins, markers, guide, scale=None, gaps=None):
         n = len(bins)
         combined, variance, spread = np.full((n, 3), np.nan), np.full(n, np.nan), np.zeros((3, n))
         for part, available, weight, cov, mixed in self._parts(estimates, bins, markers, guide, scale):
@@ -238,8 +262,26 @@ def fill_empty_bins(values: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return out
 
 
-def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) -> ErrorModel:
-    """The error model of ``calibration.fit_error_model`` before calibration (calibration 1)."""
+def _guide_factors(exponent, centre, bins, guide, rows=None) -> np.ndarray:
+    """(K, s), or the estimators ``rows`` of it, ``(guide / centre) ** g`` (1 where g is 0 or no guide)."""
+    rows = range(len(exponent)) if rows is None else rows
+    out = np.ones((len(rows), len(bins)))
+    for at, e in enumerate(rows):
+        if exponent[e] != 0.0:  # most members: no guide, or no slope on it
+            rel = guide[e] / centre[e, bins]
+            out[at] = np.where(np.isfinite(rel) & (rel > 0), rel, 1.0) ** exponent[e]
+    return out
+
+
+def _variances(bin_mse, marker_factor, exponent, centre, bins, markers, guide) -> np.ndarray:
+    """(K, s) per-axis error variances: bin MSE times marker factor times guide factor."""
+    return bin_mse[:, bins] * marker_factor[:, markers] * _guide_factors(exponent, centre, bins, guide)
+
+
+def error_statistics(errors: Samples, n_markers: int, prior_gaps: float, robust_gaps: bool = False) -> ErrorModel:
+    """The error model of ``calibration.fit_error_model`` before calibration (calibration 1), from
+    the members' ``errors`` at validation samples (``errors.gaps``: the validation gap of each)."""
+    errors, bins, markers, guide, _, runs = errors.arrays()
     k = errors.shape[0]
     n_bins = N_BINS
     sq = (errors**2).mean(axis=2)  # per-axis squared error (K, s)
@@ -267,8 +309,7 @@ def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) 
             dq, de = log_q - q_mean[b_u], log_e - e_mean[b_u]
             exponent[e] = float(np.clip((dq * de).sum() / max(float((dq * dq).sum()), 1e-12), 0.0, 1.0))
             centre[e] = np.exp(fill_empty_bins(q_mean, np.bincount(b_u, minlength=n_bins)))
-        partial = ErrorModel(bin_mse, factor, np.zeros((n_bins, k, k)), np.ones(n_bins), exponent, centre)
-        adjusted = sq[e, ok] / partial._adjust(bins[ok], guide[:, ok], [e])[0]
+        adjusted = sq[e, ok] / _guide_factors(exponent, centre, bins[ok], guide[:, ok], [e])[0]
         sums = np.bincount(bins[ok], weights=adjusted, minlength=n_bins)
         bin_mse[e] = np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-6)
         ratio = adjusted / bin_mse[e, bins[ok]]
@@ -278,9 +319,9 @@ def error_statistics(errors, bins, markers, runs, guide, n_markers, prior_gaps) 
         m_sum = np.bincount(run_marker[has], weights=r_mean[has], minlength=n_markers)
         m_count = np.bincount(run_marker[has], minlength=n_markers)
         factor[e] = (m_sum + prior_gaps) / (m_count + prior_gaps)
-    model = ErrorModel(bin_mse, factor, np.tile(np.eye(k), (n_bins, 1, 1)), np.ones(n_bins), exponent, centre)
-    var = model.variances(bins, markers, guide)  # (K, s)
+    var = _variances(bin_mse, factor, exponent, centre, bins, markers, guide)  # (K, s)
     z = errors / np.sqrt(var)[..., None]  # (K, s, 3)
+    correlation = np.tile(np.eye(k), (n_bins, 1, 1))
     for b in range(n_bins):
-        model.correlation[b] = pairwise_correlation(z[:, bins == b])
-    return model
+        correlation[b] = pairwise_correlation(z[:, bins == b])
+    return ErrorModel(bin_mse, factor, correlation, np.ones(n_bins), exponent, centre, robust_gaps=robust_gaps)

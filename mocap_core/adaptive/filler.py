@@ -1,64 +1,43 @@
-"""The subject-adaptive filler: six estimators of every missing sample, combined by their errors measured on
-the take itself; spline for very short gaps; a standard deviation for every filled sample.
-
-1. Gaussian: poses in the body frame (as for Liu & McMillan); a full-covariance Gaussian of the take's poses fitted by
-   EM with the missing samples handled exactly (``adaptive.precision``), the trained model's mean and covariance a
-   conjugate prior worth ``prior_frames`` frames; each missing sample gets its conditional mean. Continuity
-   (``kernels.continuity``): the same estimate made at the observed gap borders as if missing there; its residuals
-   interpolated across the gap and added (not where more than ``border_max_missing_share`` of the markers are
-   missing). Model std: the conditional one, scaled by the border residuals, shrunk near the borders
-   (``residual_time_s``), times ``std_inflation``.
-2. Affine (``barycentric_estimator``, ``adaptive.barycentric``): the fixed-weight affine combination of the
-   ``barycentric_donors`` most rigid seen partners that fits the take's Gaussian; exact on a rigid body, no body frame.
-3. Rigid bridging (``rigid_bridging``, ``kernels.rigid``): the ``n_donors`` most rigid partners carry the marker
-   across the gap by a weighted least-squares rigid motion from each border (as Vicon's, Qualisys' rigid-body fill).
-4. The trained model's global PCA (``prior_estimator``), for what the take cannot say.
-5. The take-only PCA (``take_pca_estimator``: ``TrialPCAFiller``, its extension started from the Gaussian's estimate
-   for ``take_pca_iterations``, without the coordinates whose distance weight is below ``take_pca_min_weight``).
-   Markers the take never shows (``placement_estimator``): where the training takes wear them in the frame of three
-   partners (``kernels.placement``).
-6. Self-validation (``adaptive.ensemble``, after Tits et al. 2018): the take's gap pattern, shifted in time, hides
-   observed samples; the estimators' errors there, binned by distance from the gap borders, per marker and against
-   each one's per-sample guide, give the minimum-variance combination weights and the calibrated std
-   (``calibration``; ``spread_guide``: a per-gap factor from how much the estimators disagree, ``adaptive.calibration``;
-   ``robust_gap_weights``: a member far from the others over a real gap loses weight there). The take's EM starts
-   from the validation take's model (``warm_em_iterations``; ``accelerated_em``: SQUAREM, ``adaptive.precision``).
-   Gap probes (``gap_probes``, ``adaptive.probes``): while a marker is missing, its nearest seen marker (in the
-   trained mean pose) is hidden too in the validation take (while frames keep at least ``1 - probe_max_missing_share``
-   of the markers); the errors there scale the variances over that very gap (shrunk to 1 with ``probe_prior_gaps``
-   pseudo gaps). ``validation_frames`` (default off): self-validation on every k-th frame, at most that many.
-   Markers the take never shows get an error model of their own, by hiding for the whole take the seen marker
-   nearest to each. Without self-validation, rigid bridging overrides the Gaussian where it has an estimate.
-   ``n_threads``: the passes overlap on helper threads (identical fills; ``adaptive.passes``). Every member's
-   offset at the gap borders decays into the gap over ``border_offset_s`` (``adaptive.border_offsets``; 0: off).
-7. Gaps of at most ``short_gap_s`` by cubic spline, which wins on very short gaps. benchmarks/ablation.py measures
-   these switches and ``use_take_statistics``, ``border_correction``, ``error_guides``."""
+"""The subject-adaptive filler (docs/method.md): named members estimate every missing sample,
+combined by their errors measured on the take itself; spline for very short gaps; a standard
+deviation for every filled sample."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import Executor
+from dataclasses import dataclass
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from mocap_core.adaptive.barycentric import barycentric_fill
 from mocap_core.adaptive.calibration import fit_error_model
-from mocap_core.adaptive.ensemble import distance_bins, gap_ids, validation_mask, validation_rows
-from mocap_core.adaptive.passes import InlineExecutor, PendingPass, combine_split, executor_for
+from mocap_core.adaptive.ensemble import Samples, distance_bins, gap_ids, validation_mask, validation_rows
+from mocap_core.adaptive.members import MEMBER_NAMES, GaussianEstimate, Member, PassContext, members_named
+from mocap_core.adaptive.passes import InlineExecutor, PassResult, PendingPass, combine_split, executor_for
 from mocap_core.adaptive.precision import fit_gaussian_map
 from mocap_core.adaptive.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
-from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.body_frame import to_world
 from mocap_core.kernels.continuity import bridge_factor, correct_borders
 from mocap_core.kernels.gaussian import conditional
-from mocap_core.kernels.placement import place_unseen
-from mocap_core.kernels.rigid import distance_spread, rigid_bridge
+from mocap_core.kernels.rigid import distance_spread
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
+
+
+@dataclass(frozen=True)
+class ValidationPlan:
+    """Where self-validation hides observed samples, decided before any member runs."""
+
+    check: Take  # the take (or every k-th frame of it) the validation passes run on
+    rows: slice  # the take's frames in ``check``
+    hidden: np.ndarray  # (frames of check, markers) shifted gaps, and probes of the real gaps
+    probed: np.ndarray | None  # the real gap each probe sample stands for (-1 elsewhere); None without probes
+    real_gaps: np.ndarray  # (frames, markers) ``gap_ids`` of the take's missing samples
+    proxies: np.ndarray | None  # seen markers hidden for the whole take, standing for never-seen ones
 
 
 class AdaptiveFiller(BodyPoseFiller):
@@ -67,6 +46,7 @@ class AdaptiveFiller(BodyPoseFiller):
     def __init__(
         self,
         prior_model: BodyPoseFiller | None = None,
+        members: tuple[str, ...] = MEMBER_NAMES,
         prior_frames: float = 1000.0,
         n_em_iterations: int = 20,
         use_take_statistics: bool = True,
@@ -75,7 +55,6 @@ class AdaptiveFiller(BodyPoseFiller):
         short_gap_s: float = 0.1,
         residual_time_s: float = 0.5,
         std_inflation: float = 1.6,
-        rigid_bridging: bool = True,
         n_donors: int = 6,
         rigid_step_s: float = 1 / 30,
         self_validation: bool = True,
@@ -86,13 +65,9 @@ class AdaptiveFiller(BodyPoseFiller):
         warm_em_iterations: int = 40,
         accelerated_em: bool = True,
         error_guides: bool = True,
-        prior_estimator: bool = True,
-        take_pca_estimator: bool = True,
         take_pca_iterations: int = 3,
         take_pca_min_weight: float = 0.01,
-        barycentric_estimator: bool = True,
         barycentric_donors: int = 6,
-        placement_estimator: bool = True,
         gap_probes: bool = True,
         probe_max_missing_share: float = 0.35,
         probe_prior_gaps: float = 1.0,
@@ -103,6 +78,7 @@ class AdaptiveFiller(BodyPoseFiller):
         n_threads: int = 2,
     ):
         self.prior_model = prior_model
+        self.members = members
         self.prior_frames = prior_frames
         self.n_em_iterations = n_em_iterations
         self.use_take_statistics = use_take_statistics
@@ -111,7 +87,6 @@ class AdaptiveFiller(BodyPoseFiller):
         self.short_gap_s = short_gap_s
         self.residual_time_s = residual_time_s
         self.std_inflation = std_inflation
-        self.rigid_bridging = rigid_bridging
         self.n_donors = n_donors
         self.rigid_step_s = rigid_step_s
         self.self_validation = self_validation
@@ -122,13 +97,9 @@ class AdaptiveFiller(BodyPoseFiller):
         self.warm_em_iterations = warm_em_iterations
         self.accelerated_em = accelerated_em
         self.error_guides = error_guides
-        self.prior_estimator = prior_estimator
-        self.take_pca_estimator = take_pca_estimator
         self.take_pca_iterations = take_pca_iterations
         self.take_pca_min_weight = take_pca_min_weight
-        self.barycentric_estimator = barycentric_estimator
         self.barycentric_donors = barycentric_donors
-        self.placement_estimator = placement_estimator
         self.gap_probes = gap_probes
         self.probe_max_missing_share = probe_max_missing_share
         self.probe_prior_gaps = probe_prior_gaps
@@ -141,6 +112,7 @@ class AdaptiveFiller(BodyPoseFiller):
     def fit(self, takes: Sequence[Take] = ()) -> AdaptiveFiller:
         """Learn the body space and prior from ``takes``, or, with a fitted ``prior_model``
         (any trained filler of this package), share that model's body space."""
+        members_named(self.members)
         if self.prior_model is not None:
             self.body_space_ = self.prior_model.body_space_
         else:
@@ -173,56 +145,47 @@ class AdaptiveFiller(BodyPoseFiller):
             std = np.where(result.filled, std, np.nan)
         return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
 
-    def _side_members(self, take: Take, spread, pool: Executor, wanted=None) -> dict:
-        """Start on ``pool`` the members needing no Gaussian: rigid (gaps with ``wanted`` samples), prior, placement."""
-        members, others = self._members(), {}
-        if "rigid" in members:
-            kw = dict(spread=spread, step=max(1, round(self.rigid_step_s * take.frame_rate)), wanted=wanted)
-            others["rigid"] = pool.submit(rigid_bridge, take.positions, self.n_donors, **kw)
-        if "prior" in members:  # the trained model's estimate, without a guide
-            others["prior"] = pool.submit(lambda: (self.prior_model.as_global_pca().fill(take).take.positions, None))
-        if "placement" in members:
-            others["placement"] = pool.submit(place_unseen, take.positions, self.body_space_.placements)
-        return others
-
-    def _start_pass(self, take: Take, spread, pool: Executor, start=None, side=None, wanted=None) -> PendingPass:
-        """Start each member of ``self._members()`` on ``take``: ``side`` (``_side_members``, started here if None),
-        the Gaussian (EM from ``start``, ``_estimate``) and affine (gaps with ``wanted``) here, take PCA on ``pool``."""
-        members = self._members()
-        others = dict(self._side_members(take, spread, pool, wanted) if side is None else side)
-        world, std, model = self._gaussian_world(take, start)
-        if "take-pca" in members:  # the take-only PCA, its iterations started from the Gaussian's estimate
-            pca = TrialPCAFiller(n_iterations=self.take_pca_iterations, fallback_min_weight=self.take_pca_min_weight)
-            others["take-pca"] = pool.submit(lambda: (pca.fill(take, start=world).take.positions, None))
-        if "affine" in members:
-            fill = (np.full(take.positions.shape, np.nan), None)
-            if model is not None:
-                fill = barycentric_fill(take.positions, model, self.barycentric_donors, spread=spread, wanted=wanted)
-            others["affine"] = InlineExecutor().submit(lambda: fill)
-        offset = self.border_offset_s * take.frame_rate if self.border_offset_s > 0 else None
-        return PendingPass(take, world, std, model, [others[m] for m in members[1:]], offset)
-
-    def _members(self) -> list[str]:
-        """The estimators switched on, the Gaussian first."""
-        switched_on = {"affine": self.barycentric_estimator, "rigid": self.rigid_bridging}
-        switched_on["prior"] = self.prior_estimator and hasattr(self.prior_model, "as_global_pca")
-        switched_on["take-pca"] = self.take_pca_estimator
-        switched_on["placement"] = self.placement_estimator and self.body_space_.placements is not None
-        return ["gaussian", *(name for name, on in switched_on.items() if on)]
+    def active_members(self) -> tuple[Member, ...]:
+        """The members switched on (``members``) that the model can feed, the Gaussian first."""
+        return tuple(member for member in members_named(self.members) if member.available(self))
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
-        spread = distance_spread(take.positions) if self.rigid_bridging or self.barycentric_estimator else None
-        members = self._members()
+        """The combined estimate and std of every missing sample."""
+        members = self.active_members()
+        spread = distance_spread(take.positions) if any(m.uses_spread for m in members) else None
         if not (self.self_validation and len(members) > 1):
-            with executor_for(self.n_threads) as pool:
-                estimates, _, std, _ = self._start_pass(take, spread, pool).result(self.error_guides)
-            world = estimates[0]
-            if "rigid" in members:  # rigid bridging, where it has an estimate, overrides the Gaussian
-                world = np.where(np.isnan(rigid := estimates[members.index("rigid")]), world, rigid)
-            return world, std
+            return self._unvalidated(take, members, spread)
         # Self-validation: hide samples in gaps like the take's own (and probes of its gaps),
-        # measure every estimator there, combine by the measured errors; the take's EM starts
+        # measure every member there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
+        plan = self._validation_plan(take)
+        with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
+            real_early = self._start_early(members, take, spread, pool)  # first: the helpers are free till then
+            checked = self._start_pass(members, plan.check.with_missing(plan.hidden), spread, pool, wanted=plan.hidden)
+            never_seen = self._start_never_seen_pass(members, take, plan, spread, pool)
+            real = self._start_pass(members, take, spread, pool, checked.model, early=real_early)
+            n_gaps = int(plan.real_gaps.max()) + 1
+            seen_model, factors = self._validation_error_model(plan.check, plan.hidden, checked, plan.probed, n_gaps)
+            unseen_model = seen_model
+            if never_seen is not None:
+                unseen = self._validation_error_model(plan.check, plan.proxies, never_seen, robust=False)[0]
+                unseen_model = unseen or seen_model
+            return self._final_combination(
+                take, real.result(self.error_guides), plan, seen_model, unseen_model, factors, pool
+            )
+
+    def _unvalidated(self, take: Take, members, spread) -> tuple[np.ndarray, np.ndarray]:
+        """Without self-validation: the Gaussian, overridden where a member so marked has an estimate."""
+        with executor_for(self.n_threads) as pool:
+            result = self._start_pass(members, take, spread, pool).result(self.error_guides)
+        world = result.estimates[0]
+        for member, estimate in zip(members, result.estimates, strict=True):
+            if member.overrides_gaussian:
+                world = np.where(np.isnan(estimate), world, estimate)
+        return world, result.std
+
+    def _validation_plan(self, take: Take) -> ValidationPlan:
+        """The validation take (every k-th frame with ``validation_frames``), its hidden samples and probes."""
         rows, real_gaps = validation_rows(take.n_frames, self.validation_frames), gap_ids(~take.observed)
         check = take if rows == slice(None) else take.every_kth_frame(rows.step)
         hidden, probed = validation_mask(check.observed), None
@@ -233,53 +196,74 @@ class AdaptiveFiller(BodyPoseFiller):
             probes, probed = gap_probes(observed, observed & ~hidden, distance, min_frames, share, real_gaps[rows])
             hidden = hidden | probes
         unseen = ~take.observed.any(axis=0)
-        with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
-            real_side = self._side_members(take, spread, pool)  # first: the helpers are free until a Gaussian is done
-            checked = self._start_pass(check.with_missing(hidden), spread, pool, wanted=hidden)
-            proxies = unseen_proxies(check.observed, distance) if unseen.any() else None
-            proxied = None
-            if proxies is not None and (~unseen).sum() > self.min_observed_markers:
-                proxied = self._start_pass(check.with_missing(proxies), spread, pool, wanted=proxies)
-            real = self._start_pass(take, spread, pool, checked.model, side=real_side)
-            n_gaps = int(real_gaps.max()) + 1
-            errors_model, factors = self._validated(check, hidden, checked, probed, n_gaps)
-            unseen_model = errors_model
-            if proxied is not None:
-                unseen_model = self._validated(check, proxies, proxied, robust=False)[0] or errors_model
-            estimates, guide, std, _ = real.result(self.error_guides)
-            world, std = estimates[0].copy(), std.copy()
-            bins = distance_bins(take.observed, take.frame_rate)
-            for model_, part in ((errors_model, ~unseen), (unseen_model, unseen)):
-                if model_ is None:
-                    continue
-                t, i = np.nonzero(~take.observed & part[None, :])
-                scale = None if factors is None else factors[:, real_gaps[t, i]]
-                args = estimates[:, t, i], bins[t, i], i, guide[:, t, i], scale, real_gaps[t, i]
-                combined, variance = combine_split(pool, model_, *args)
-                world[t, i] = combined
-                std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
+        proxies = unseen_proxies(check.observed, distance) if unseen.any() else None
+        return ValidationPlan(check, rows, hidden, probed, real_gaps, proxies)
+
+    def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None) -> dict:
+        """Start on ``pool`` the members that need no Gaussian."""
+        context = PassContext(take, spread, wanted)
+        return {m.name: pool.submit(m.estimate, self, context) for m in members if not m.needs_gaussian}
+
+    def _start_pass(self, members, take: Take, spread, pool: Executor, start=None, early=None, wanted=None):
+        """Start every member on ``take``: ``early`` (``_start_early``, started here if None), the
+        Gaussian (EM from ``start``) here, then the members that need it (``inline`` ones here)."""
+        started = dict(self._start_early(members, take, spread, pool, wanted) if early is None else early)
+        gaussian = self._gaussian_world(take, start)
+        context = PassContext(take, spread, wanted, gaussian)
+        later = [m for m in members if m.needs_gaussian]
+        for member in sorted(later, key=lambda m: m.inline):  # the helper's work first
+            started[member.name] = (InlineExecutor() if member.inline else pool).submit(member.estimate, self, context)
+        offset = self.border_offset_s * take.frame_rate if self.border_offset_s > 0 else None
+        return PendingPass(take, gaussian, {m.name: started[m.name] for m in members}, offset)
+
+    def _start_never_seen_pass(self, members, take: Take, plan: ValidationPlan, spread, pool) -> PendingPass | None:
+        """The pass for markers the take never shows: their nearest seen markers hidden for the whole
+        validation take (None without never-seen markers, or with too few seen ones)."""
+        if plan.proxies is None or (take.observed.any(axis=0)).sum() <= self.min_observed_markers:
+            return None
+        return self._start_pass(members, plan.check.with_missing(plan.proxies), spread, pool, wanted=plan.proxies)
+
+    def _validation_error_model(
+        self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps: int = 0, robust: bool = True
+    ):
+        """The members' error model measured on ``hidden`` observed samples of ``take`` filled by
+        ``checked`` (None without any); with ``probed`` (``adaptive.probes.gap_probes``), the factors
+        of the ``n_gaps`` real gaps. ``robust``: False for never-seen markers, whose one gap is the
+        whole take (robust gap weights measured worse there)."""
+        result = checked.result(self.error_guides)
+        t, i = np.nonzero(hidden)
+        bins = distance_bins(checked.take.observed, take.frame_rate)
+        samples = result.samples(t, i, bins, gaps=gap_ids(hidden)[t, i])
+        errors = Samples(samples.estimates - take.positions[t, i], samples.bins, i, samples.guide, gaps=samples.gaps)
+        calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
+        robust = self.robust_gap_weights and robust
+        options = self.calibration, calibrated, self.spread_guide, robust
+        error_model = fit_error_model(errors, take.n_markers, self.validation_prior_gaps, *options)
+        if probed is None or error_model is None:
+            return error_model, None
+        p = probed[t, i] >= 0
+        return error_model, gap_factors(error_model, errors.rows(p), probed[t, i][p], n_gaps, self.probe_prior_gaps)
+
+    def _final_combination(
+        self, take: Take, real: PassResult, plan: ValidationPlan, seen_model, unseen_model, factors, pool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The real pass's members combined by the error models: ``seen_model`` for the markers the
+        take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
+        world, std = real.estimates[0].copy(), real.std.copy()
+        bins = distance_bins(take.observed, take.frame_rate)
+        unseen = ~take.observed.any(axis=0)
+        for model, part in ((seen_model, ~unseen), (unseen_model, unseen)):
+            if model is None:
+                continue
+            t, i = np.nonzero(~take.observed & part[None, :])
+            gaps = plan.real_gaps[t, i]
+            scale = None if factors is None else factors[:, gaps]
+            combined, variance = combine_split(pool, model, real.samples(t, i, bins, scale, gaps))
+            world[t, i] = combined
+            std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
 
-    def _validated(self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps: int = 0, robust=True):
-        """The estimators' error model measured on ``hidden`` observed samples of ``take`` filled by ``checked``
-        (None without any); with ``probed`` (``adaptive.probes.gap_probes``), the factors of the ``n_gaps`` real
-        gaps. ``robust``: False for never-seen markers, whose one gap is the whole take (measured worse there)."""
-        estimates, checked_guide, _, _ = checked.result(self.error_guides)
-        t, i = np.nonzero(hidden)
-        errors = estimates[:, t, i] - take.positions[t, i]
-        bins = distance_bins(checked.take.observed, take.frame_rate)[t, i]
-        runs, guide = gap_ids(hidden)[t, i], checked_guide[:, t, i]
-        prior_gaps = self.validation_prior_gaps
-        calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
-        options = self.calibration, calibrated, self.spread_guide, self.robust_gap_weights and robust
-        errors_model = fit_error_model(errors, bins, i, runs, guide, take.n_markers, prior_gaps, *options)
-        if probed is None or errors_model is None:
-            return errors_model, None
-        p = probed[t, i] >= 0
-        args = errors[:, p], bins[p], i[p], guide[:, p], probed[t, i][p], n_gaps, self.probe_prior_gaps
-        return errors_model, gap_factors(errors_model, *args)
-
-    def _gaussian_world(self, take: Take, start=None) -> tuple[np.ndarray, np.ndarray, object]:
+    def _gaussian_world(self, take: Take, start=None) -> GaussianEstimate:
         """The Gaussian estimate in world coordinates, its std from the model, and the model."""
         body, frames, enough = self._body_poses(take)
         n, m = take.n_frames, take.n_markers
@@ -297,4 +281,4 @@ class AdaptiveFiller(BodyPoseFiller):
         std = self.std_inflation * np.sqrt(variance.reshape(n, m, 3).mean(axis=2))
         if self.border_correction:
             std = std * np.sqrt(bridge_factor(take.observed, self.residual_time_s * take.frame_rate))
-        return world, std, model
+        return GaussianEstimate(world, std, model)

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap_core.adaptive.border_offsets import gap_borders, remove_border_offsets
-from mocap_core.adaptive.ensemble import ErrorModel
+from mocap_core.adaptive.ensemble import ErrorModel, Samples
+from mocap_core.adaptive.members import GaussianEstimate
 from mocap_core.take import Take
 
 
@@ -52,25 +53,41 @@ def executor_for(n_threads: int) -> Iterator[Executor]:
     pool.shutdown(wait=True)
 
 
+@dataclass(frozen=True)
+class PassResult:
+    """Every member's estimates of one pass, stacked in member order."""
+
+    names: tuple[str, ...]  # the members, in the order of the rows below
+    estimates: np.ndarray  # (K, frames, markers, 3) NaN where observed or where a member has none
+    guides: np.ndarray  # (K, frames, markers) per-sample guides (NaN = none)
+    std: np.ndarray  # (frames, markers) the Gaussian's model std
+    model: object  # the Gaussian's fitted pose model
+
+    def samples(self, t: np.ndarray, i: np.ndarray, bins: np.ndarray, scale=None, gaps=None) -> Samples:
+        """The estimates at the samples (frames ``t``, markers ``i``) with their ``bins`` (frames, markers)."""
+        return Samples(self.estimates[:, t, i], bins[t, i], i, self.guides[:, t, i], scale, gaps)
+
+
 @dataclass
 class PendingPass:
-    """A started pass: the Gaussian's estimate, std and model now, every other member's
-    (estimate, guide or None) as a future, in the filler's member order."""
+    """A started pass: the Gaussian's estimate now, every member's (estimate, guide or None)
+    as a future, by member name in the filler's member order."""
 
     take: Take
-    world: np.ndarray  # (frames, markers, 3) the Gaussian's estimate, NaN where observed
-    std: np.ndarray  # (frames, markers) its model std
-    model: object  # its fitted pose model (None where no frame had enough markers)
-    others: list[Future]
+    gaussian: GaussianEstimate
+    members: dict[str, Future]
     offset_frames: float | None = None  # each member's border offsets decay over this many frames
 
-    def result(self, guides: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
-        """(K, frames, markers, 3) estimates of the missing samples (NaN where a member has none;
-        with ``offset_frames``, ``adaptive.border_offsets`` applied), (K, frames, markers) guides
-        (NaN = none; all NaN without ``guides``), the Gaussian's std and model."""
+    @property
+    def model(self) -> object:
+        return self.gaussian.model
+
+    def result(self, guides: bool = True) -> PassResult:
+        """The members' estimates of the missing samples (with ``offset_frames``,
+        ``adaptive.border_offsets`` applied) and guides (all NaN without ``guides``)."""
         observed = self.take.observed
-        out, guide = [self.world], [self.std**2]
-        for future in self.others:
+        out, guide = [], []
+        for future in self.members.values():
             estimate, member_guide = future.result()
             out.append(np.where(observed[..., None], np.nan, estimate))
             guide.append(member_guide)
@@ -78,38 +95,28 @@ class PendingPass:
         if self.offset_frames is not None:  # before the error model sees them, in both passes
             remove_border_offsets(estimates, gap_borders(self.take.positions, observed), self.offset_frames)
         if not guides:
-            return estimates, np.full((len(out), *observed.shape), np.nan), self.std, self.model
-        guide = [np.full(observed.shape, np.nan) if g is None else g for g in guide]
-        return estimates, np.stack(guide), self.std, self.model
+            stacked = np.full((len(out), *observed.shape), np.nan)
+        else:
+            stacked = np.stack([np.full(observed.shape, np.nan) if g is None else g for g in guide])
+        return PassResult(tuple(self.members), estimates, stacked, self.gaussian.std, self.gaussian.model)
 
 
-def combine_split(
-    pool: Executor,
-    error_model: ErrorModel,
-    estimates: np.ndarray,
-    bins: np.ndarray,
-    markers: np.ndarray,
-    guide: np.ndarray,
-    scale: np.ndarray | None = None,
-    gaps: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+def combine_split(pool: Executor, error_model: ErrorModel, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
     """``error_model.combine`` of the samples, those of every other marker (by sample count) on
     ``pool``. A sample's combination depends on its own gap only, so the halves equal the whole
     up to round-off, provided no gap holds samples of two markers (``adaptive.ensemble.gap_ids``)."""
-    counts = np.bincount(markers)
+    counts = np.bincount(samples.markers)
     on_helper = np.zeros(len(counts), dtype=bool)
     on_helper[np.argsort(-counts, kind="stable")[1::2]] = True
-    here, there = np.flatnonzero(~on_helper[markers]), np.flatnonzero(on_helper[markers])
+    here, there = np.flatnonzero(~on_helper[samples.markers]), np.flatnonzero(on_helper[samples.markers])
     if not len(there):  # one marker (or none): nothing to share
-        return error_model.combine(estimates, bins, markers, guide, scale, gaps)
-
-    def combine_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rows_scale = None if scale is None else scale[:, rows]
-        rows_gaps = None if gaps is None else gaps[rows]
-        return error_model.combine(estimates[:, rows], bins[rows], markers[rows], guide[:, rows], rows_scale, rows_gaps)
-
-    helped = pool.submit(combine_rows, there)
-    combined, variance = np.empty((len(bins), 3)), np.empty(len(bins))
-    for rows, (rows_combined, rows_variance) in ((here, combine_rows(here)), (there, helped.result())):
+        return error_model.combine(samples)
+    helped = pool.submit(lambda: error_model.combine(samples.rows(there)))
+    n = len(samples.bins)
+    combined, variance = np.empty((n, 3)), np.empty(n)
+    for rows, (rows_combined, rows_variance) in (
+        (here, error_model.combine(samples.rows(here))),
+        (there, helped.result()),
+    ):
         combined[rows], variance[rows] = rows_combined, rows_variance
     return combined, variance

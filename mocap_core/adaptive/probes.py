@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_core.adaptive.ensemble import ErrorModel, gap_ids
+from mocap_core.adaptive.ensemble import ErrorModel, Samples, gap_ids
 from mocap_core.kernels.gaps import gap_runs
 
 
@@ -78,15 +78,12 @@ def gap_probes(
     return hidden, probed
 
 
-def gap_factors(
-    model: ErrorModel, errors, bins, markers, guide, probed: np.ndarray, n_gaps: int, prior_gaps: float
-) -> np.ndarray:
+def gap_factors(model: ErrorModel, errors: Samples, probed: np.ndarray, n_gaps: int, prior_gaps: float) -> np.ndarray:
     """(K, n_gaps) factor of each estimator's error variance over each real gap, from the
-    ``errors`` (K, s, 3) at probe samples (bin, probe marker, guide) standing for gap
-    ``probed`` (s,); 1 for gaps without a probe."""
-    ratio = (errors**2).mean(axis=2) / model.variances(bins, markers, guide)  # (K, s)
-    out = np.ones((errors.shape[0], n_gaps))
-    for e in range(errors.shape[0]):
+    ``errors`` at probe samples standing for gap ``probed`` (s,); 1 for gaps without a probe."""
+    ratio = (errors.estimates**2).mean(axis=2) / model.variances(errors.bins, errors.markers, errors.guide)  # (K, s)
+    out = np.ones((errors.estimates.shape[0], n_gaps))
+    for e in range(errors.estimates.shape[0]):
         ok = np.isfinite(ratio[e])
         count = np.bincount(probed[ok], minlength=n_gaps)
         mean = np.bincount(probed[ok], weights=ratio[e, ok], minlength=n_gaps) / np.maximum(count, 1)

@@ -1,4 +1,4 @@
-"""The one parameter channel: KEY=VALUE text and integer lists parsed once, and settings
+"""The one parameter channel: KEY=VALUE text, integer and name lists parsed once, and settings
 checked and typed against an estimator's ``get_params`` defaults.
 
 Every face (CLI ``train``/``fill``/``evaluate``, the bulk flow, ``schedule``, the pyfunc
@@ -35,8 +35,19 @@ def parse_int_list(text: str) -> list[int]:
         raise ValueError(f"{text!r} is not a comma-separated list of integers") from None
 
 
+def parse_name_list(text: str) -> tuple[str, ...]:
+    """``"a, b,c"`` -> ``("a", "b", "c")``."""
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
 def _coerce(owner: str, key: str, default: object, value: object) -> object:
     what = f"{owner}: {key}={value!r}"
+    if isinstance(default, tuple):  # names, as text "a,b" or a JSON list; the filler checks them
+        if isinstance(value, str):
+            value = parse_name_list(value)
+        if isinstance(value, list | tuple) and value and all(isinstance(v, str) and v.strip() for v in value):
+            return tuple(v.strip() for v in value)
+        raise ValueError(f"{what}: expected comma-separated names")
     if isinstance(default, str):  # a named choice; the filler checks it
         if isinstance(value, str) and value.strip():
             return value.strip()
