@@ -48,11 +48,11 @@ def main() -> int:
     model = LiuMcMillanFiller().fit(train)
     print(f"trained on {sum(t.n_frames for t in train)} frames in {time.perf_counter() - t0:.2f} s ({machine()})")
     available = {
-        "adaptive": AdaptiveFiller(prior_model=model, **settings),
+        "adaptive": AdaptiveFiller(prior_model=model, **settings).fit(),
         "liu2006": model,
         "global-pca": model.as_global_pca(),
-        "spline": SplineInterpolationFiller(),
-        "linear": LinearInterpolationFiller(),
+        "spline": SplineInterpolationFiller().fit(),
+        "linear": LinearInterpolationFiller().fit(),
     }
     methods = {name: available[name] for name in args.methods.split(",")}
     rows = []

@@ -65,8 +65,8 @@ def main(argv=None) -> int:
         placements = prior.body_space_.placements
         unweighted = dataclasses.replace(placements, take_local=None)
         fillers = {
-            "adaptive without it": AdaptiveFiller(prior_model=prior, members=members_without("placement")),
-            "adaptive": AdaptiveFiller(prior_model=prior),
+            "adaptive without it": AdaptiveFiller(prior_model=prior, members=members_without("placement")).fit(),
+            "adaptive": AdaptiveFiller(prior_model=prior).fit(),
         }
         for name, take in own:
             oracle = fit_placements([take])  # the held-out take's own placement, truth included

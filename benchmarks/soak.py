@@ -38,7 +38,7 @@ def main() -> int:
     args = parser.parse_args()
     takes = {p.name: read_take(p, CMU41) for p in sorted((DATA / "cmu41").glob("*.c3d"))}
     model = LiuMcMillanFiller().fit([t for n, t in takes.items() if not n.startswith("85_")])
-    filler = AdaptiveFiller(prior_model=model) if args.method == "adaptive" else model
+    filler = AdaptiveFiller(prior_model=model).fit() if args.method == "adaptive" else model
     source = takes["85_12.c3d"]
     reps = int(np.ceil(args.frames / source.n_frames))
     take = source.with_positions(np.concatenate([source.positions] * reps)[: args.frames])

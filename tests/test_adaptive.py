@@ -29,9 +29,9 @@ def test_adaptive_beats_the_peers_on_a_held_out_subject(n_missing, liu_model, he
     score = {
         name: rmse_per_marker(held_out.positions, f.fill(gapped).take.positions, removed)
         for name, f in {
-            "adaptive": AdaptiveFiller(prior_model=liu_model),
-            "trial-pca": TrialPCAFiller(),
-            "kalman": KalmanSmootherFiller(),
+            "adaptive": AdaptiveFiller(prior_model=liu_model).fit(),
+            "trial-pca": TrialPCAFiller().fit(),
+            "kalman": KalmanSmootherFiller().fit(),
             "global-pca": liu_model.as_global_pca(),
             "liu2006": liu_model,
         }.items()
@@ -44,7 +44,9 @@ def test_each_part_helps_on_a_held_out_subject(liu_model, held_out):
 
     def rmse(**params):
         return rmse_per_marker(
-            held_out.positions, AdaptiveFiller(prior_model=liu_model, **params).fill(gapped).take.positions, removed
+            held_out.positions,
+            AdaptiveFiller(prior_model=liu_model, **params).fit().fill(gapped).take.positions,
+            removed,
         )
 
     gaussian = _GAUSSIAN_ONLY
@@ -67,8 +69,8 @@ def test_rigid_bridging_restores_a_head_marker_within_a_few_mm(liu_model, held_o
         return rmse_per_marker(held_out.positions, estimate, removed)
 
     rigid = rmse(rigid_bridge(gapped.positions)[0])
-    gaussian = rmse(AdaptiveFiller(prior_model=liu_model, **_GAUSSIAN_ONLY).fill(gapped).take.positions)
-    ours = rmse(AdaptiveFiller(prior_model=liu_model).fill(gapped).take.positions)
+    gaussian = rmse(AdaptiveFiller(prior_model=liu_model, **_GAUSSIAN_ONLY).fit().fill(gapped).take.positions)
+    ours = rmse(AdaptiveFiller(prior_model=liu_model).fit().fill(gapped).take.positions)
     assert rigid < 5.0 and rigid < 0.5 * gaussian, (rigid, gaussian)
     assert ours < 0.5 * gaussian, (ours, gaussian)
 
@@ -120,7 +122,7 @@ def test_estimates_meet_the_observed_trajectory_at_gap_borders(liu_model_small, 
     gapped = take.with_missing(removed)
     jumps = {}
     for name, filler in {
-        "adaptive": AdaptiveFiller(prior_model=liu_model_small),
+        "adaptive": AdaptiveFiller(prior_model=liu_model_small).fit(),
         "global-pca": liu_model_small.as_global_pca(),
     }.items():
         out = filler.fill(gapped).take.positions[:, marker]
@@ -135,8 +137,8 @@ def test_short_gaps_are_filled_by_spline(liu_model_small, sample_takes):
     removed = np.zeros(take.observed.shape, dtype=bool)
     removed[100:108, [3, 20]] = True  # 8 frames, under 0.1 s
     gapped = take.with_missing(removed)
-    ours = AdaptiveFiller(prior_model=liu_model_small).fill(gapped).take.positions
-    spline = SplineInterpolationFiller().fill(gapped).take.positions
+    ours = AdaptiveFiller(prior_model=liu_model_small).fit().fill(gapped).take.positions
+    spline = SplineInterpolationFiller().fit().fill(gapped).take.positions
     np.testing.assert_array_equal(ours[removed], spline[removed])
 
 
@@ -144,7 +146,7 @@ def test_a_marker_never_seen_in_the_take_is_estimated_from_the_prior(liu_model, 
     removed = np.zeros(held_out.observed.shape, dtype=bool)
     removed[:, CMU41.index("RELB")] = True
     gapped = held_out.with_missing(removed)
-    result = AdaptiveFiller(prior_model=liu_model).fill(gapped)
+    result = AdaptiveFiller(prior_model=liu_model).fit().fill(gapped)
     assert result.filled[:, CMU41.index("RELB")].all()
     ours = rmse_per_marker(held_out.positions, result.take.positions, removed)
     glob = rmse_per_marker(held_out.positions, liu_model.as_global_pca().fill(gapped).take.positions, removed)
@@ -153,10 +155,10 @@ def test_a_marker_never_seen_in_the_take_is_estimated_from_the_prior(liu_model, 
 
 def test_std_is_given_exactly_for_filled_samples(liu_model_small, sample_takes):
     gapped, removed = _gapped(sample_takes["85_02.c3d"], 10)
-    result = AdaptiveFiller(prior_model=liu_model_small).fill(gapped)
+    result = AdaptiveFiller(prior_model=liu_model_small).fit().fill(gapped)
     assert np.isfinite(result.std_mm[result.filled]).all() and (result.std_mm[result.filled] > 0).all()
     assert np.isnan(result.std_mm[~result.filled]).all()
-    limited = AdaptiveFiller(prior_model=liu_model_small, max_std_mm=float(np.median(result.std_mm[removed])))
+    limited = AdaptiveFiller(prior_model=liu_model_small, max_std_mm=float(np.median(result.std_mm[removed]))).fit()
     capped = limited.fill(gapped)
     assert 0 < capped.n_filled < result.n_filled
     assert (capped.std_mm[capped.filled] <= limited.max_std_mm).all()
@@ -188,7 +190,7 @@ def test_fill_keeps_its_promises_for_random_gaps(liu_model_small, sample_takes, 
     if rng.random() < 0.3:
         removed[: int(rng.integers(1, 50)), : int(rng.integers(30, 41))] = True  # frames with few markers
     gapped = take.with_missing(removed)
-    for filler in (AdaptiveFiller(prior_model=liu_model_small), liu_model_small):
+    for filler in (AdaptiveFiller(prior_model=liu_model_small).fit(), liu_model_small):
         result = filler.fill(gapped)
         obs = gapped.observed
         assert np.array_equal(result.take.positions[obs], gapped.positions[obs])
@@ -204,7 +206,7 @@ def test_self_validated_std_is_better_calibrated_than_the_model_std(liu_model, h
     gapped, removed = _gapped(held_out, 8)
 
     def coverage(**params):
-        result = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
+        result = AdaptiveFiller(prior_model=liu_model, **params).fit().fill(gapped)
         use = removed & result.filled
         ratio = np.abs(result.take.positions - held_out.positions)[use] / result.std_mm[use][:, None]
         return float((ratio <= 1).mean()), float((ratio <= 2).mean())
@@ -225,7 +227,7 @@ def test_a_take_whose_only_gaps_are_whole_markers_still_combines_the_estimators(
     gapped = held_out.with_missing(removed)
 
     def rmse(**params):
-        result = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
+        result = AdaptiveFiller(prior_model=liu_model, **params).fit().fill(gapped)
         return rmse_per_marker(held_out.positions, result.take.positions, removed)
 
     # without the learnt placement, which the proxies cannot judge for RTHI (worn differently by

@@ -23,10 +23,10 @@ def test_threads_give_the_same_fill_and_std(liu_model_small, sample_takes):
     never_seen = np.zeros(take.observed.shape, dtype=bool)
     never_seen[:, CMU41.index("LTHI")] = True  # also the pass of the markers the take never shows
     for case in (gapped, gapped.with_missing(never_seen & gapped.observed)):
-        one = AdaptiveFiller(prior_model=liu_model_small, n_threads=1).fill(case)
+        one = AdaptiveFiller(prior_model=liu_model_small, n_threads=1).fit().fill(case)
         assert one.filled.sum() > 0
         for n_threads in (2, 3):
-            more = AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fill(case)
+            more = AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fit().fill(case)
             np.testing.assert_array_equal(one.take.positions, more.take.positions)
             np.testing.assert_array_equal(one.std_mm, more.std_mm)
 
@@ -48,7 +48,7 @@ def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_
     gapped = _gapped(sample_takes["85_02.c3d"], 5)
     for n_threads in (1, 2):
         with pytest.raises(RuntimeError, match="rigid bridging failed"):
-            AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fill(gapped)
+            AdaptiveFiller(prior_model=liu_model_small, n_threads=n_threads).fit().fill(gapped)
     # the real pass's rigid bridging runs on the helper too, before the validation pass's
     calls = []
 
@@ -60,10 +60,10 @@ def test_an_error_on_a_helper_thread_reaches_the_caller(liu_model_small, sample_
 
     monkeypatch.setattr(adaptive, "rigid_bridge", second_call_fails)
     with pytest.raises(RuntimeError, match="real pass's rigid bridging failed"):
-        AdaptiveFiller(prior_model=liu_model_small, n_threads=2).fill(gapped)
+        AdaptiveFiller(prior_model=liu_model_small, n_threads=2).fit().fill(gapped)
     assert calls[0] != threading.get_ident()
     with pytest.raises(ValueError, match="n_threads"):
-        AdaptiveFiller(prior_model=liu_model_small, n_threads=0).fill(gapped)
+        AdaptiveFiller(prior_model=liu_model_small, n_threads=0).fit().fill(gapped)
 
 
 def test_the_final_combination_in_halves_by_marker_equals_the_whole():
@@ -114,7 +114,7 @@ def test_the_fill_is_the_same_with_the_combination_in_one_piece(liu_model_small,
     never_seen = np.zeros(take.observed.shape, dtype=bool)
     never_seen[:, CMU41.index("LTHI")] = True
     case = gapped.with_missing(never_seen & gapped.observed)
-    halves = AdaptiveFiller(prior_model=liu_model_small).fill(case)
+    halves = AdaptiveFiller(prior_model=liu_model_small).fit().fill(case)
     calls = []
 
     def at_once(pool, error_model, samples):
@@ -122,7 +122,7 @@ def test_the_fill_is_the_same_with_the_combination_in_one_piece(liu_model_small,
         return error_model.combine(samples)
 
     monkeypatch.setattr(adaptive, "combine_split", at_once)
-    whole = AdaptiveFiller(prior_model=liu_model_small).fill(case)
+    whole = AdaptiveFiller(prior_model=liu_model_small).fit().fill(case)
     assert len(calls) == 2 and min(calls) > 0  # the seen markers' gaps and the never-seen one
     np.testing.assert_allclose(halves.take.positions, whole.take.positions, rtol=0, atol=1e-9)
     np.testing.assert_allclose(halves.std_mm, whole.std_mm, rtol=1e-12, atol=0)

@@ -32,11 +32,15 @@ def test_weights_sum_to_one_and_fit_a_rigid_head_better_than_the_gaussian(liu_mo
     assert abs(weights.sum() - 1.0) < 1e-9 and variance >= 0.0
     estimate, _ = barycentric_fill(gapped.positions, model)
     assert not np.isnan(estimate[removed]).any()
-    gaussian = AdaptiveFiller(
-        prior_model=liu_model_small,
-        members=("gaussian",),
-        border_correction=False,
-    ).fill(gapped)
+    gaussian = (
+        AdaptiveFiller(
+            prior_model=liu_model_small,
+            members=("gaussian",),
+            border_correction=False,
+        )
+        .fit()
+        .fill(gapped)
+    )
     affine_rmse = rmse_per_marker(take.positions, estimate, removed)
     gaussian_rmse = rmse_per_marker(take.positions, gaussian.take.positions, removed)
     assert affine_rmse < 20.0 and affine_rmse < 0.7 * gaussian_rmse, (affine_rmse, gaussian_rmse)
@@ -65,7 +69,7 @@ def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_mod
     gapped = held_out.with_missing(removed)
 
     def rmse(**params):
-        estimate = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
+        estimate = AdaptiveFiller(prior_model=liu_model, **params).fit().fill(gapped)
         return rmse_per_marker(held_out.positions, estimate.take.positions, removed)
 
     with_affine = rmse(members=members_without("take-pca"))

@@ -59,7 +59,7 @@ def test_adaptive_with_border_offsets_beats_itself_without_on_a_held_out_subject
         mask = window_gaps(held_out.n_frames, held_out.n_markers, n_missing, 120, 0) & held_out.observed
         gapped = held_out.with_missing(mask)
         for border_offset_s in sums:
-            filled = AdaptiveFiller(prior_model=liu_model, border_offset_s=border_offset_s).fill(gapped)
+            filled = AdaptiveFiller(prior_model=liu_model, border_offset_s=border_offset_s).fit().fill(gapped)
             sums[border_offset_s] += float(((filled.take.positions - held_out.positions) ** 2).sum(-1)[mask].sum())
     assert sums[0.25] < 0.98**2 * sums[0.0]
 

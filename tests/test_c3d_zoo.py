@@ -70,7 +70,7 @@ def test_zoo_file_survives_fill_and_write(path, tmp_path):
     from mocap_core import SplineInterpolationFiller, write_filled_c3d
 
     take = read_take(path)
-    result = SplineInterpolationFiller().fill(take)
+    result = SplineInterpolationFiller().fit().fill(take)
     write_filled_c3d(path, result.take, tmp_path / path.name)
     back = read_take(tmp_path / path.name, take.marker_set)
     np.testing.assert_allclose(back.positions, result.take.positions, atol=0.05, equal_nan=True)

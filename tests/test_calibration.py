@@ -17,7 +17,7 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
             removed = window_gaps(take.n_frames, take.n_markers, n_missing, 120, 0) & take.observed
             gapped = take.with_missing(removed)
             for guide in ratios:
-                result = AdaptiveFiller(prior_model=liu_model, spread_guide=guide).fill(gapped)
+                result = AdaptiveFiller(prior_model=liu_model, spread_guide=guide).fit().fill(gapped)
                 use = removed & result.filled
                 ratios[guide].append(np.abs(result.take.positions - take.positions)[use] / result.std_mm[use][:, None])
 

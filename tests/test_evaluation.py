@@ -79,7 +79,7 @@ def test_parallel_evaluation_gives_the_same_numbers(sample_takes, liu_model_smal
     from mocap_core.fillers.interpolation import LinearInterpolationFiller
 
     takes = [sample_takes["85_02.c3d"]]
-    methods = {"linear": LinearInterpolationFiller(), "global-pca": liu_model_small.as_global_pca()}
+    methods = {"linear": LinearInterpolationFiller().fit(), "global-pca": liu_model_small.as_global_pca()}
     one = evaluate(takes, methods, missing=[5, 10], seeds=[0, 1], n_jobs=1)
     two = evaluate(takes, methods, missing=[5, 10], seeds=[0, 1], n_jobs=2)
     for group, rows in one["scenarios"].items():

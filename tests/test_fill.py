@@ -17,8 +17,8 @@ def test_observed_samples_come_back_bit_identical(method, liu_model_small, sampl
     filler = {
         "liu2006": liu_model_small,
         "global-pca": liu_model_small.as_global_pca(),
-        "spline": SplineInterpolationFiller(),
-        "linear": LinearInterpolationFiller(),
+        "spline": SplineInterpolationFiller().fit(),
+        "linear": LinearInterpolationFiller().fit(),
     }[method]
     gapped, removed = _gapped(sample_takes["85_02.c3d"], 10)
     result = filler.fill(gapped)
@@ -35,7 +35,7 @@ def test_liu2006_beats_interpolation_on_a_held_out_subject(n_missing, liu_model,
     gapped, removed = _gapped(held_out, n_missing)
     scores = {
         f.method: rmse_per_marker(held_out.positions, f.fill(gapped).take.positions, removed)
-        for f in (liu_model, LinearInterpolationFiller(), SplineInterpolationFiller())
+        for f in (liu_model, LinearInterpolationFiller().fit(), SplineInterpolationFiller().fit())
     }
     assert scores["liu2006"] < scores["linear"], scores
     assert scores["liu2006"] < scores["spline"], scores
@@ -45,7 +45,7 @@ def test_global_pca_beats_interpolation_on_a_held_out_subject(training_takes, he
     gapped, removed = _gapped(held_out, 8)
     glob = GlobalPCAFiller().fit(training_takes)
     ours = rmse_per_marker(held_out.positions, glob.fill(gapped).take.positions, removed)
-    linear = rmse_per_marker(held_out.positions, LinearInterpolationFiller().fill(gapped).take.positions, removed)
+    linear = rmse_per_marker(held_out.positions, LinearInterpolationFiller().fit().fill(gapped).take.positions, removed)
     assert ours < linear
 
 
@@ -85,7 +85,7 @@ def test_interpolation_holds_gaps_at_the_ends(sample_takes):
     removed[:40, marker] = True
     removed[-30:, marker] = True
     gapped = take.with_missing(removed)
-    for filler in (LinearInterpolationFiller(), SplineInterpolationFiller()):
+    for filler in (LinearInterpolationFiller().fit(), SplineInterpolationFiller().fit()):
         out = filler.fill(gapped).take.positions[:, marker]
         np.testing.assert_array_equal(out[:40], np.repeat(take.positions[40:41, marker], 40, axis=0))
         np.testing.assert_array_equal(out[-30:], np.repeat(take.positions[-31:-30, marker], 30, axis=0))

@@ -41,9 +41,9 @@ def test_frames_with_every_marker_missing_are_left_and_reported(liu_model_small,
     removed[100:106] = True  # a 0.05 s blackout: short gaps are interpolated by spline
     removed[300:400, 7] = True
     gapped = take.with_missing(removed)
-    result = AdaptiveFiller(prior_model=liu_model_small).fill(gapped)
+    result = AdaptiveFiller(prior_model=liu_model_small).fit().fill(gapped)
     assert result.unfilled[10:40].all() and result.filled[300:400, 7].all()
-    spline = SplineInterpolationFiller().fill(gapped).take.positions
+    spline = SplineInterpolationFiller().fit().fill(gapped).take.positions
     np.testing.assert_array_equal(result.take.positions[100:106], spline[100:106])
     report = gap_report(gapped, result)
     blank = [g for g in report["gap_list"] if g["start_frame"] == 11]  # C3D frame numbers, 1-based
@@ -53,10 +53,10 @@ def test_frames_with_every_marker_missing_are_left_and_reported(liu_model_small,
 def test_a_single_frame_take(liu_model_small, sample_takes):
     take = sample_takes["85_02.c3d"]
     one = take.with_positions(take.positions[200:201]).with_missing(np.eye(1, 41, 5, dtype=bool))
-    adaptive = AdaptiveFiller(prior_model=liu_model_small).fill(one)
+    adaptive = AdaptiveFiller(prior_model=liu_model_small).fit().fill(one)
     assert adaptive.filled[0, 5] and np.isfinite(adaptive.take.positions[0, 5]).all()
     assert np.linalg.norm(adaptive.take.positions[0, 5] - take.positions[200, 5]) < 300.0
-    spline = SplineInterpolationFiller().fill(one)  # nothing to interpolate from
+    spline = SplineInterpolationFiller().fit().fill(one)  # nothing to interpolate from
     assert spline.unfilled[0, 5]
 
 
@@ -77,7 +77,7 @@ def test_integer_scaled_and_other_rate_files_read():
     assert alberto.n_frames == 4921 and np.isfinite(alberto.positions[alberto.observed]).all()
     hybrid = read_take(ZOO / "c3dorg_Walking_Hybrid_2.c3d")
     assert hybrid.frame_rate == 240.0
-    filled = SplineInterpolationFiller().fill(hybrid)
+    filled = SplineInterpolationFiller().fit().fill(hybrid)
     assert filled.n_unfilled <= int((~hybrid.observed).sum())
 
 

@@ -31,11 +31,11 @@ def _check_merge(result, gapped):
 
 def _fills_all_and_beats_linear(take, removed):
     gapped = take.with_missing(removed)
-    result = KalmanSmootherFiller().fill(gapped)
+    result = KalmanSmootherFiller().fit().fill(gapped)
     _check_merge(result, gapped)
     assert result.n_unfilled == 0
     ours = rmse_per_marker(take.positions, result.take.positions, removed)
-    linear = rmse_per_marker(take.positions, LinearInterpolationFiller().fill(gapped).take.positions, removed)
+    linear = rmse_per_marker(take.positions, LinearInterpolationFiller().fit().fill(gapped).take.positions, removed)
     assert ours < 0.5 * linear, (ours, linear)
 
 
@@ -58,7 +58,7 @@ def test_sparse_frames_and_unseen_markers_stay_missing(take):
     removed[100:110, 3:] = True  # 3 markers left: below min_observed_markers
     removed[:, 7] = True  # never observed
     gapped = short.with_missing(removed)
-    result = KalmanSmootherFiller(min_observed_markers=4).fill(gapped)
+    result = KalmanSmootherFiller(min_observed_markers=4).fit().fill(gapped)
     _check_merge(result, gapped)
     assert result.unfilled[100:110][removed[100:110]].all()
     assert result.unfilled[:, 7].all()
@@ -67,12 +67,12 @@ def test_sparse_frames_and_unseen_markers_stay_missing(take):
 
 def test_nothing_missing_returns_the_take_unchanged(take):
     complete = take.with_positions(take.positions[take.observed.all(axis=1)])
-    result = KalmanSmootherFiller().fill(complete)
+    result = KalmanSmootherFiller().fit().fill(complete)
     assert np.array_equal(result.take.positions, complete.positions) and result.n_filled == 0
 
 
 def test_estimator_api():
-    filler = KalmanSmootherFiller(observation_var=0.01, coordinates="centre")
+    filler = KalmanSmootherFiller(observation_var=0.01, coordinates="centre").fit()
     assert filler.fit([]) is filler
     assert clone(filler).get_params()["observation_var"] == 0.01
     assert KalmanSmootherFiller.method == "kalman"

@@ -47,7 +47,7 @@ def test_adaptive_places_a_never_seen_marker_better_with_the_learnt_placement(li
     gapped = held_out.with_missing(removed)
 
     def rmse(**params):
-        result = AdaptiveFiller(prior_model=liu_model, **params).fill(gapped)
+        result = AdaptiveFiller(prior_model=liu_model, **params).fit().fill(gapped)
         return rmse_per_marker(held_out.positions, result.take.positions, removed)
 
     with_placement, without = rmse(), rmse(members=members_without("placement"))
@@ -87,7 +87,7 @@ def test_a_model_saved_without_placements_fills_without_them(tmp_path, liu_model
     assert model.body_space_.placements is None
     take = sample_takes["85_02.c3d"]
     gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 5, 120, 0) & take.observed)
-    filler = AdaptiveFiller(prior_model=model)
+    filler = AdaptiveFiller(prior_model=model).fit()
     assert "placement" not in [member.name for member in filler.fit().active_members()]
     assert filler.fill(gapped).filled.any()
 

@@ -70,7 +70,7 @@ def test_gap_probes_help_single_two_second_gaps_on_a_held_out_subject(liu_model,
         removed = single_gaps(held_out.n_frames, held_out.n_markers, 5, 240, seed) & held_out.observed
         gapped = held_out.with_missing(removed)
         for probes in errors:
-            filled = AdaptiveFiller(prior_model=liu_model, gap_probes=probes).fill(gapped).take.positions
+            filled = AdaptiveFiller(prior_model=liu_model, gap_probes=probes).fit().fill(gapped).take.positions
             errors[probes].append(((filled - held_out.positions) ** 2).sum(axis=2)[removed])
     with_probes, without = (float(np.sqrt(np.concatenate(errors[k]).mean())) for k in (True, False))
     assert with_probes < 0.95 * without, (with_probes, without)

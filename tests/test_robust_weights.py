@@ -39,6 +39,6 @@ def test_robust_gap_weights_help_on_a_held_out_subject(liu_model, held_out):
         removed = window_gaps(held_out.n_frames, held_out.n_markers, n_missing, 120, 0) & held_out.observed
         gapped = held_out.with_missing(removed)
         for robust in squares:
-            filled = AdaptiveFiller(prior_model=liu_model, robust_gap_weights=robust).fill(gapped).take.positions
+            filled = AdaptiveFiller(prior_model=liu_model, robust_gap_weights=robust).fit().fill(gapped).take.positions
             squares[robust] += rmse_per_marker(held_out.positions, filled, removed) ** 2
     assert squares[True] < 0.99**2 * squares[False], squares

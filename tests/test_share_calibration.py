@@ -43,7 +43,7 @@ def test_matched_shares_bring_held_out_coverage_closer_to_68_and_95(liu_model, c
             removed = window_gaps(take.n_frames, take.n_markers, n_missing, 120, 0) & take.observed
             gapped = take.with_missing(removed)
             for calibration, found in ratios.items():
-                result = AdaptiveFiller(prior_model=liu_model, calibration=calibration).fill(gapped)
+                result = AdaptiveFiller(prior_model=liu_model, calibration=calibration).fit().fill(gapped)
                 use = removed & result.filled
                 found.append(np.abs(result.take.positions - take.positions)[use] / result.std_mm[use][:, None])
     shares = {k: [100 * float((np.concatenate(v) < c).mean()) for c in (1, 2)] for k, v in ratios.items()}

@@ -44,7 +44,7 @@ def halves(sample_takes):
 def test_the_subjects_own_takes_place_a_never_seen_marker_better(liu_model_small, halves):
     """Measured: RFHD 24.4 -> 7.4 mm, LKNE 46.7 -> 28.4, RHEE 33.6 -> 13.5 (0.52x pooled)."""
     other, filled = halves
-    trained = AdaptiveFiller(prior_model=liu_model_small)
+    trained = AdaptiveFiller(prior_model=liu_model_small).fit()
     subject = trained.for_subject([other])
     squared = _squared_errors(filled, {"trained": trained, "subject": subject}, ("RFHD", "LKNE", "RHEE"))
     assert squared["subject"] < 0.7**2 * squared["trained"], squared
@@ -68,7 +68,7 @@ def test_markers_the_subject_never_shows_keep_the_training_placement(liu_model_s
 
 
 def test_for_subject_refuses_takes_it_cannot_use(liu_model_small, sample_takes):
-    filler = AdaptiveFiller(prior_model=liu_model_small)
+    filler = AdaptiveFiller(prior_model=liu_model_small).fit()
     with pytest.raises(ValueError, match="at least one take"):
         filler.for_subject([])
     take = sample_takes["85_02.c3d"]
@@ -83,7 +83,7 @@ def test_another_real_take_of_the_subject_places_markers_better(liu_model, held_
     """85_12 filled with subject 85's other take, 85_02, as its subject take (measured: LWRB
     39.0 -> 21.7 mm, LTHI 41.0 -> 23.0, RFHD 28.9 -> 6.8; 0.51x pooled)."""
     other = read_take(SHARED / "cmu41" / "85_02.c3d", CMU41)
-    trained = AdaptiveFiller(prior_model=liu_model)
+    trained = AdaptiveFiller(prior_model=liu_model).fit()
     subject = trained.for_subject([other])
     errors = _squared_errors(held_out, {"trained": trained, "subject": subject}, ("LWRB", "LTHI", "RFHD"))
     assert errors["subject"] < 0.7**2 * errors["trained"], errors

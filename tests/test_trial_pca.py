@@ -37,7 +37,7 @@ def errors(take, mask, filler):
     observed = gapped.observed
     assert np.array_equal(result.take.positions[observed], gapped.positions[observed])  # bit-identical
     assert result.filled[mask].all() and result.n_unfilled == 0
-    linear = LinearInterpolationFiller().fill(gapped).take.positions
+    linear = LinearInterpolationFiller().fit().fill(gapped).take.positions
     return rmse_per_marker(take.positions, result.take.positions, mask), rmse_per_marker(take.positions, linear, mask)
 
 
@@ -45,7 +45,7 @@ def errors(take, mask, filler):
 def test_paper_strategies_fill_two_second_gaps(take, strategy, share):
     mask = five_two_second_gaps(take)
     assert take.with_missing(mask).observed.all(axis=1).sum() > 100  # the paper's case: complete frames exist
-    ours, linear = errors(take, mask, TrialPCAFiller(strategy=strategy))
+    ours, linear = errors(take, mask, TrialPCAFiller(strategy=strategy).fit())
     assert ours < share * linear, (ours, linear)
 
 
@@ -53,7 +53,7 @@ def test_no_complete_frame_uses_the_extension(take):
     mask = window_gaps(take.n_frames, take.n_markers, 10, round(take.frame_rate), seed=0) & take.observed
     assert not take.with_missing(mask).observed.all(axis=1).any()  # the paper's own protocol: none complete
     for strategy in ("R1", "R2"):
-        ours, linear = errors(take, mask, TrialPCAFiller(strategy=strategy))
+        ours, linear = errors(take, mask, TrialPCAFiller(strategy=strategy).fit())
         assert np.isfinite(ours) and ours < 0.2 * linear, (strategy, ours, linear)
 
 
@@ -61,22 +61,22 @@ def test_frames_with_too_few_markers_stay_missing(take):
     short = take.with_positions(take.positions[:400])
     mask = five_two_second_gaps(short)
     mask[100:110, 4:] = True  # only four markers seen in these frames
-    result = TrialPCAFiller(min_observed_markers=5).fill(short.with_missing(mask))
+    result = TrialPCAFiller(min_observed_markers=5).fit().fill(short.with_missing(mask))
     assert result.unfilled[100:110].any(axis=1).all()
     assert not result.unfilled[:100].any() and not result.unfilled[110:].any()
 
 
 def test_unknown_strategy_is_refused(take):
     with pytest.raises(ValueError, match="strategy"):
-        TrialPCAFiller(strategy="R3").fill(take)
+        TrialPCAFiller(strategy="R3").fit().fill(take)
 
 
 def test_extension_without_far_coordinates_keeps_its_accuracy(take):
     """fallback_min_weight (the adaptive filler's take-PCA member: 0.01) leaves out coordinates
     whose distance weight is below it; the peer itself keeps them all (0)."""
     mask = window_gaps(take.n_frames, take.n_markers, 10, round(take.frame_rate), seed=1) & take.observed
-    full, _ = errors(take, mask, TrialPCAFiller())
-    near, _ = errors(take, mask, TrialPCAFiller(fallback_min_weight=0.01))
+    full, _ = errors(take, mask, TrialPCAFiller().fit())
+    near, _ = errors(take, mask, TrialPCAFiller(fallback_min_weight=0.01).fit())
     assert near != full and near < 1.05 * full, (near, full)
 
 
@@ -89,5 +89,5 @@ def test_a_marker_seen_only_between_the_sampled_frames_is_filled(take):
     mask[1:3, 5] = False
     mask &= take.observed
     for min_weight in (0.0, 0.01):
-        ours, linear = errors(take, mask, TrialPCAFiller(fallback_min_weight=min_weight))
+        ours, linear = errors(take, mask, TrialPCAFiller(fallback_min_weight=min_weight).fit())
         assert ours < 0.3 * linear, (min_weight, ours, linear)

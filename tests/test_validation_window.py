@@ -21,8 +21,8 @@ def test_validation_rows_thin_out_a_longer_take():
 def test_a_budget_as_long_as_the_take_changes_nothing(liu_model_small, sample_takes):
     take = next(iter(sample_takes.values()))
     gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 8, 120, 0) & take.observed)
-    default = AdaptiveFiller(prior_model=liu_model_small).fill(gapped)
-    budget = AdaptiveFiller(prior_model=liu_model_small, validation_frames=take.n_frames).fill(gapped)
+    default = AdaptiveFiller(prior_model=liu_model_small).fit().fill(gapped)
+    budget = AdaptiveFiller(prior_model=liu_model_small, validation_frames=take.n_frames).fit().fill(gapped)
     np.testing.assert_array_equal(budget.take.positions, default.take.positions)
     np.testing.assert_array_equal(budget.std_mm, default.std_mm)
 
@@ -36,7 +36,7 @@ def test_thinned_validation_of_a_long_take_keeps_its_accuracy(liu_model, cmu_tak
     rmse = {
         frames: rmse_per_marker(
             take.positions,
-            AdaptiveFiller(prior_model=liu_model, validation_frames=frames).fill(gapped).take.positions,
+            AdaptiveFiller(prior_model=liu_model, validation_frames=frames).fit().fill(gapped).take.positions,
             removed,
         )
         for frames in (None, 1500)
@@ -52,7 +52,7 @@ def test_thinned_validation_still_models_a_marker_the_take_never_shows(liu_model
     removed[:, take.labels.index("RTHI")] = True
     removed &= take.observed
     gapped = take.with_missing(removed)
-    results = {f: AdaptiveFiller(prior_model=liu_model, validation_frames=f).fill(gapped) for f in (None, 1500)}
+    results = {f: AdaptiveFiller(prior_model=liu_model, validation_frames=f).fit().fill(gapped) for f in (None, 1500)}
     thinned = results[1500]
     assert thinned.filled[removed].all()
     assert np.isfinite(thinned.std_mm[removed]).all()

@@ -22,11 +22,11 @@ import dataclasses
 import numpy as np
 
 from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples, error_statistics, fill_empty_bins
+from mocap_core.tuned import SHARE_SCALES, SHARE_TARGETS, SHARE_TOLERANCES
 
 CALIBRATIONS = ("geometric", "in-sample", "cross-fitted", "shares")
 MIN_SPREAD_GAPS = 8  # validation gaps needed to fit the spread guide
 MIN_SHARE_SAMPLES = 300  # normalised validation errors needed to match the shares
-SHARE_SCALES = np.linspace(0.8, 1.2, 41)  # factors of the std tried by ``share_scale``
 
 
 def fit_error_model(
@@ -89,7 +89,8 @@ def share_scale(normalised: np.ndarray) -> float:
         return 1.0
     size = np.sort(size)
     within = [np.searchsorted(size, k * SHARE_SCALES) / size.size for k in (1, 2)]
-    deviation = np.abs(within[0] - 0.68) / 5 + np.abs(within[1] - 0.95) / 3 + 1e-9 * np.abs(SHARE_SCALES - 1)
+    (one, two), (tol_one, tol_two) = SHARE_TARGETS, SHARE_TOLERANCES
+    deviation = np.abs(within[0] - one) / tol_one + np.abs(within[1] - two) / tol_two + 1e-9 * np.abs(SHARE_SCALES - 1)
     return float(SHARE_SCALES[np.argmin(deviation)])
 
 

@@ -34,9 +34,9 @@ import numpy as np
 from mocap_core.adaptive.scaled_correlation import ScaledCorrelation, pairwise_correlation
 from mocap_core.kernels.continuity import pinned_distance
 from mocap_core.kernels.gaps import gap_runs
+from mocap_core.tuned import DISTANCE_BIN_EDGES_S
 
-_BIN_EDGES_S = np.array([1 / 60, 1 / 30, 1 / 15, 2 / 15, 4 / 15, 8 / 15, 16 / 15, 32 / 15])
-N_BINS = len(_BIN_EDGES_S) + 1  # distance bins of the error model
+N_BINS = len(DISTANCE_BIN_EDGES_S) + 1  # distance bins of the error model
 COMBINE_CHUNK = 65536  # samples combined at once: bounds the work arrays
 
 
@@ -79,7 +79,7 @@ def validation_rows(n_frames: int, max_frames: int | None) -> slice:
 
 def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:
     """(frames, markers) bin of h on a log scale (N_BINS bins)."""
-    return np.searchsorted(_BIN_EDGES_S * frame_rate, pinned_distance(observed))
+    return np.searchsorted(DISTANCE_BIN_EDGES_S * frame_rate, pinned_distance(observed))
 
 
 @dataclass(frozen=True)

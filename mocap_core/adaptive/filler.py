@@ -9,6 +9,7 @@ from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from mocap_core.adaptive.calibration import fit_error_model
@@ -131,8 +132,7 @@ class AdaptiveFiller(BodyPoseFiller):
         return completed, variance, model
 
     def fill(self, take: Take) -> FillResult:
-        if not hasattr(self, "body_space_"):
-            self.fit()
+        check_is_fitted(self, "body_space_")
         # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
         with threadpool_limits(limits=1, user_api="blas"):
             world, std = self._combined(take)

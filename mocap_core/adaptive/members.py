@@ -123,7 +123,7 @@ class TakePCA(Member):
 
     def estimate(self, filler: AdaptiveFiller, context: PassContext) -> Estimate:
         pca = TrialPCAFiller(n_iterations=filler.take_pca_iterations, fallback_min_weight=filler.take_pca_min_weight)
-        return pca.fill(context.take, start=context.gaussian.world).take.positions, None
+        return pca.fit().fill(context.take, start=context.gaussian.world).take.positions, None
 
 
 class Placement(Member):

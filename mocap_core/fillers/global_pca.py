@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.kernels.subspace import LinearModel, fit_pca, missing_patterns, solve_missing
@@ -44,6 +45,7 @@ class GlobalPCAFiller(BodyPoseFiller):
         return out
 
     def fill(self, take: Take) -> FillResult:
+        check_is_fitted(self, "global_model_")
         body, frames, enough = self._body_poses(take)
         filled, solvable = self.global_estimate(body, enough, missing_patterns(np.isnan(body)))
         return self._to_result(take, filled, frames, solvable)

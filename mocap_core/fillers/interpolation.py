@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.kernels.continuity import short_gap_mask
 from mocap_core.kernels.gaps import gap_runs
@@ -29,12 +30,14 @@ class _InterpolationFiller(BaseEstimator):
 
     def fit(self, takes: Sequence[Take] = ()) -> _InterpolationFiller:
         """Nothing to learn; present so every method runs through the same API."""
+        self.fitted_ = True
         return self
 
     def _interpolate(self, frames: np.ndarray, known: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def fill(self, take: Take) -> FillResult:
+        check_is_fitted(self, "fitted_")
         estimate = np.full_like(take.positions, np.nan)
         observed = take.observed
         frames = np.arange(take.n_frames)
@@ -88,5 +91,5 @@ def spline_on_short_gaps(take: Take, estimate: np.ndarray, max_gap_frames: float
     short = short_gap_mask(take.observed, max_gap_frames)
     if not short.any():
         return estimate
-    spline = SplineInterpolationFiller().fill(take).take.positions
+    spline = SplineInterpolationFiller().fit().fill(take).take.positions
     return np.where(short[..., None], spline, estimate)

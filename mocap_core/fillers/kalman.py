@@ -48,6 +48,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
@@ -153,6 +154,7 @@ class KalmanSmootherFiller(BaseEstimator):
 
     def fit(self, takes: Sequence[Take] = ()) -> KalmanSmootherFiller:
         """Nothing to learn from other takes: the model is built from the take being filled."""
+        self.fitted_ = True
         return self
 
     def _smooth(self, z, observed, mean, comps, var, q, r) -> np.ndarray:
@@ -192,6 +194,7 @@ class KalmanSmootherFiller(BaseEstimator):
         return smoothed
 
     def fill(self, take: Take) -> FillResult:
+        check_is_fitted(self, "fitted_")
         if self.coordinates not in ("auto", "world", "centre"):
             raise ValueError(f"coordinates must be 'auto', 'world' or 'centre', got {self.coordinates!r}")
         n = take.n_frames

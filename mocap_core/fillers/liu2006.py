@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.ensemble import RandomForestClassifier
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.fillers.body_space import complete_body_poses
 from mocap_core.fillers.global_pca import GlobalPCAFiller
@@ -182,6 +183,7 @@ class LiuMcMillanFiller(GlobalPCAFiller):
     def fill(self, take: Take, timings: dict[str, float] | None = None) -> FillResult:
         """Fill ``take``; if ``timings`` is given, the seconds of each stage are stored in it
         (global, classification, local, total), as in the paper's Table 1."""
+        check_is_fitted(self, ("global_model_", "local_models_", "forest_"))
         t0 = time.perf_counter()
         body, frames, enough = self._body_poses(take)
         groups = missing_patterns(np.isnan(body))

@@ -61,11 +61,11 @@ def build_filler(method: str, model: BodyPoseFiller | None = None, settings: Map
     cls = filler_class(method)
     typed = check_settings(method, settings)
     if method not in MODEL_METHODS:
-        return cls(**typed)
+        return cls(**typed).fit()
     if model is None:
         raise ValueError(f"method {method} needs a trained model (--model MODEL_DIR)")
     if method == AdaptiveFiller.method:
-        return AdaptiveFiller(prior_model=model, **typed)
+        return AdaptiveFiller(prior_model=model, **typed).fit()
     if method == GlobalPCAFiller.method:
         return model.as_global_pca().set_params(**typed)
     if model.method != method:

@@ -44,6 +44,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from mocap_core.kernels.take_pca import eig_descending, fill_by_take_pca, n_for_share
@@ -130,11 +131,13 @@ class TrialPCAFiller(BaseEstimator):
 
     def fit(self, takes: Sequence[Take] = ()) -> TrialPCAFiller:
         """Nothing to learn from other takes."""
+        self.fitted_ = True
         return self
 
     def fill(self, take: Take, start: np.ndarray | None = None) -> FillResult:
         """Fill ``take``; ``start`` (frames, markers, 3), an estimate of the missing samples
         (NaN where none), replaces linear interpolation as the extension's first guess."""
+        check_is_fitted(self, "fitted_")
         if self.strategy not in ("R1", "R2"):
             raise ValueError(f"strategy must be 'R1' or 'R2', got {self.strategy!r}")
         estimate = np.full_like(take.positions, np.nan)

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap_core.kernels.rigid import distance_spread
+from mocap_core.tuned import SIMILARITY_TEMPERATURE
 
 N_PARTNERS = 7
 MAX_FRAMES = 40  # per training take: enough for a mean position and its spread, and training stays fast
 USABLE_SHARE = 0.9  # a partner must be seen in this share of the take's frames
 PER_TAKE_TRIPLES = 32  # most consistent triples of each marker whose per-take positions are kept
-SIMILARITY_TEMPERATURE = 0.25  # of the weights exp(-d / 2T); chosen over LOSO of both datasets
 
 
 @dataclass(frozen=True)
