@@ -42,6 +42,89 @@ class ValidationPlan:
 
 
 class AdaptiveFiller(BodyPoseFiller):
+    """The subject-adaptive filler: named members estimate every missing sample, combined by
+    their errors measured on the take itself (docs/method.md); gaps of at most ``short_gap_s``
+    by cubic spline; a standard deviation (mm) for every filled sample.
+
+    The settings marked *ablation* switch a stage off for ``benchmarks/ablation.py``; the
+    defaults are the product.
+
+    Parameters
+    ----------
+    prior_model : BodyPoseFiller or None, default None
+        A trained filler whose body space (marker set, body frame, pose Gaussian, placements)
+        this filler shares; its global PCA is the ``prior`` member. None: ``fit`` trains one.
+    members : tuple of str, default ("gaussian", "affine", "rigid", "prior", "take-pca", "placement")
+        The members to run (``adaptive.members.MEMBER_NAMES``; text form ``"gaussian,rigid"``);
+        they run in that order whatever the order given, and must include ``"gaussian"``.
+    prior_frames : float, default 1000.0
+        Weight of the trained pose Gaussian as a conjugate prior of the take's, in frames.
+    n_em_iterations : int, default 20
+        EM steps of the take's Gaussian from the prior (the validation pass).
+    use_take_statistics : bool, default True
+        Ablation: fit the Gaussian to the take (False: the trained prior as it is).
+    border_correction : bool, default True
+        Ablation: border continuity of the Gaussian (residuals at the gap borders carried
+        across the gap) and its std shrunk near the borders.
+    border_max_missing_share : float, default 0.3
+        No border continuity in frames where more than this share of the markers is missing.
+    short_gap_s : float, default 0.1
+        Gaps of at most this many seconds are filled by cubic spline (0: none).
+    residual_time_s : float, default 0.5
+        Time constant, in seconds, of the Gaussian's std growing from a gap border into the gap.
+    std_inflation : float, default 1.6
+        Factor of the Gaussian's model std: its guide, and the std where no error model
+        combines the members.
+    n_donors : int, default 6
+        Partners of the ``rigid`` member (markers whose distance to the gapped one varies least).
+    rigid_step_s : float, default 1/30
+        The ``rigid`` member fits its rigid motion every this many seconds of a gap and
+        interpolates between (at least every frame).
+    self_validation : bool, default True
+        Ablation: combine the members by their errors on hidden observed samples (False: the
+        Gaussian, with ``rigid`` where it has an estimate).
+    validation_prior_gaps : float, default 1.0
+        Pseudo gaps that shrink each marker's error factor towards 1.
+    calibration : {"shares", "geometric", "in-sample", "cross-fitted"}, default "shares"
+        How the combined variance is calibrated on the validation errors
+        (``adaptive.calibration``).
+    spread_guide : bool, default True
+        Ablation: scale each gap's variance by how much the members disagree there.
+    robust_gap_weights : bool, default True
+        Ablation: a member far from the others over a real gap loses weight there.
+    warm_em_iterations : int, default 40
+        EM steps of the real pass's Gaussian, started from the validation pass's model.
+    accelerated_em : bool, default True
+        Ablation: EM steps as SQUAREM cycles (False: plain EM).
+    error_guides : bool, default True
+        Ablation: members' per-sample guides to their errors enter the error model.
+    take_pca_iterations : int, default 3
+        Iterations of the ``take-pca`` member, started from the Gaussian's estimate.
+    take_pca_min_weight : float, default 0.01
+        The ``take-pca`` member leaves out coordinates whose distance weight is below this.
+    barycentric_donors : int, default 6
+        Partners of the ``affine`` member.
+    gap_probes : bool, default True
+        Ablation: hide the nearest seen marker over each real gap, so the members are also
+        measured where and when the gap is.
+    probe_max_missing_share : float, default 0.35
+        A probe is placed only while its frames keep at least ``1 -`` this share of the markers.
+    probe_prior_gaps : float, default 1.0
+        Pseudo gaps that shrink each probe's gap factor towards 1.
+    validation_frames : int or None, default None
+        Self-validation on every k-th frame of a longer take, so that at most this many
+        frames remain (at least 100); None: on every frame.
+    border_offset_s : float, default 0.25
+        Time constant, in seconds, over which each member's offset at a gap border decays
+        into the gap (0: off).
+    max_std_mm : float or None, default None
+        Filled samples whose std exceeds this many mm are left missing; None: all kept.
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    n_threads : int, default 2
+        Threads of one fill (the passes overlap on helpers; the fills are identical for any count).
+    """
+
     method = "adaptive"
 
     def __init__(

@@ -17,7 +17,15 @@ from mocap_core.take import Take
 
 
 class GlobalPCAFiller(BodyPoseFiller):
-    """Least-squares fill from one PCA of all training poses in the body frame."""
+    """Least-squares fill from one PCA of all training poses in the body frame.
+
+    Parameters
+    ----------
+    global_variance : float, default 0.99
+        Share of the training poses' variance the PCA keeps.
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    """
 
     method = "global-pca"
     FILL_TIME_PARAMS = ("min_observed_markers",)

@@ -63,6 +63,16 @@ class _InterpolationFiller(BaseEstimator):
 
 
 class LinearInterpolationFiller(_InterpolationFiller):
+    """Linear interpolation of every coordinate across each gap.
+
+    Parameters
+    ----------
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers count as a blackout.
+    max_blackout_s : float, default 0.1
+        Blackouts longer than this many seconds are left missing.
+    """
+
     method = "linear"
 
     def _interpolate(self, frames, known, values, query):
@@ -70,7 +80,15 @@ class LinearInterpolationFiller(_InterpolationFiller):
 
 
 class SplineInterpolationFiller(_InterpolationFiller):
-    """Cubic spline through every observed sample of the marker."""
+    """Cubic spline through every observed sample of the marker.
+
+    Parameters
+    ----------
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers count as a blackout.
+    max_blackout_s : float, default 0.1
+        Blackouts longer than this many seconds are left missing.
+    """
 
     method = "spline"
 

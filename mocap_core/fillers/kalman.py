@@ -128,6 +128,32 @@ def ppca_missing(
 
 
 class KalmanSmootherFiller(BaseEstimator):
+    """Burke & Lasenby (2016): a Kalman smoother in a PCA subspace of the take's poses
+    (module docstring).
+
+    Parameters
+    ----------
+    min_cum_sv : float, default 0.9975
+        Share of the singular values' sum the subspace keeps.
+    observation_var : float, default 1e-3
+        Observation noise variance, in mm².
+    process_noise_scale : float, default 1.0
+        Factor of the random walk's covariance (from frame-to-frame differences).
+    coordinates : {"auto", "world", "centre"}, default "auto"
+        Coordinates of the pose model: world, relative to the subject's moving centre, or
+        world where the take has ``min_complete_frames`` complete frames.
+    min_complete_frames : int, default 50
+        Fewer complete frames: the subspace is fitted by PPCA with missing values.
+    n_components_missing : int, default 20
+        Components of that PPCA.
+    n_iterations : int, default 40
+        EM iterations of that PPCA.
+    tolerance : float, default 1e-3
+        The PPCA's EM stops when its loadings change by less than this share of their largest.
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    """
+
     method = "kalman"
 
     def __init__(

@@ -52,8 +52,43 @@ def mixture_weights(labels: np.ndarray, n_models: int, history: int) -> np.ndarr
 
 
 class LiuMcMillanFiller(GlobalPCAFiller):
-    """Hyper-parameters default to the paper (e = 15 local components, h = 20) and, for the
-    segmentation, to Barbic et al. (2004): a 150-frame window moved by 10 frames."""
+    """Liu & McMillan (2006): a global PCA fill, then local PCA models of single-behaviour
+    segments, chosen per frame by a random forest and mixed over recent frames.
+
+    Defaults follow the paper (e = 15 local components, h = 20) and, for the segmentation,
+    Barbič et al. (2004): a 150-frame window moved by 10 frames.
+
+    Parameters
+    ----------
+    global_variance : float, default 0.99
+        Share of the training poses' variance the global PCA keeps.
+    n_local_components : int, default 15
+        Components of each local PCA (e).
+    history : int, default 20
+        Frames before the current one whose chosen local models are mixed in (h).
+    segment_window : int, default 150
+        Window of the PPCA segmentation, in frames.
+    segment_step : int, default 10
+        Step of that window, in frames.
+    segment_variance : float, default 0.9
+        Share of a window's variance its PPCA keeps.
+    segment_threshold : float, default 3.0
+        A segment ends where the Mahalanobis distance rises this many standard deviations
+        above its earlier rises.
+    cluster_tolerance : float, default 800.0
+        Divisive 2-means splits segment clusters until each cluster's radius is within this
+        (in the segment feature's units, mm).
+    min_cluster_frames : int, default 300
+        A split that would leave a cluster with fewer frames is not made.
+    n_trees : int, default 20
+        Trees of the random forest that picks each frame's local model.
+    min_samples_leaf : int, default 2
+        Smallest leaf of those trees, in poses.
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    seed : int, default 0
+        Seed of the clustering and the forest.
+    """
 
     method = "liu2006"
     FILL_TIME_PARAMS = ("history", "min_observed_markers")

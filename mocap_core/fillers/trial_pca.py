@@ -103,6 +103,33 @@ def _federolf_reconstruct(x, train, active, gap, weight, rec_rows, min_cum_sv):
 
 
 class TrialPCAFiller(BaseEstimator):
+    """Gløersen & Federolf (2016): gaps filled from the take's own marker intercorrelations,
+    with a per-marker weighted PCA where the take has no complete frame (module docstring).
+
+    Parameters
+    ----------
+    strategy : {"R2", "R1"}, default "R2"
+        R1: all gapped markers in one reconstruction; R2: one per gapped marker.
+    min_cum_sv : float, default 0.99
+        Share of the singular values' sum the PCA keeps.
+    weight_scale_mm : float, default 200.0
+        Width (mm) of the distance weight exp(-d²/2σ²) of a marker's columns.
+    gap_marker_weight : float, default 0.02
+        Weight of the gapped markers' columns.
+    distal_threshold : float, default 0.5
+        R2 drops gapped markers farther than this times the marker's mean marker distance.
+    fallback_variance : float, default 0.999
+        Share of the variance the extension's per-marker PCA keeps.
+    fallback_scale_mm : float, default 250.0
+        Width (mm) of the extension's distance weight.
+    n_iterations : int, default 6
+        Iterations of the extension, from linear interpolation (or a given start).
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    fallback_min_weight : float, default 0.0
+        The extension leaves out coordinates whose distance weight is below this (0: none).
+    """
+
     method = "trial-pca"
 
     def __init__(
