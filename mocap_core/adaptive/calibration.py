@@ -37,6 +37,7 @@ def fit_error_model(
     calibrated: np.ndarray | None = None,
     spread: bool = True,
     robust_gaps: bool = False,
+    members: tuple[str, ...] = (),
 ) -> ErrorModel | None:
     """The calibrated error model of K members from their ``errors`` (``estimates`` (K, s, 3)
     at s validation samples, NaN where a member had none), with each sample's bin, marker,
@@ -49,18 +50,18 @@ def fit_error_model(
     ``prior_gaps`` pseudo gaps. ``calibrated`` (s,) marks the samples the calibration is
     measured on (default: all); ``spread``: fit the spread guide; ``robust_gaps``: see
     ``ErrorModel.combine`` (on while the calibration is measured too, so that it measures the
-    combination used)."""
+    combination used); ``members``: their names, kept in the model."""
     if calibration not in CALIBRATIONS:
         raise ValueError(f"calibration must be one of {CALIBRATIONS}, got {calibration!r}")
     if errors.estimates.shape[1] == 0:
         return None
     runs = errors.gaps
-    model = error_statistics(errors, n_markers, prior_gaps, robust_gaps)
+    model = error_statistics(errors, n_markers, prior_gaps, robust_gaps, members)
     halves = []  # (error model of every other validation gap, the samples of the rest)
     if runs.max() + 1 >= 4:
         for parity in (0, 1):
             fit, test = runs % 2 != parity, runs % 2 == parity
-            halves.append((error_statistics(errors.rows(fit), n_markers, prior_gaps, robust_gaps), test))
+            halves.append((error_statistics(errors.rows(fit), n_markers, prior_gaps, robust_gaps, members), test))
     if spread and halves:
         exponent, centre = fit_spread(halves, errors)
         model = dataclasses.replace(model, spread_exponent=exponent, spread_centre=centre)

@@ -120,6 +120,7 @@ class ErrorModel:
     spread_exponent: float = 0.0  # power of the gap's disagreement ratio (calibration.fit_spread)
     spread_centre: float = 1.0  # its geometric mean over the validation gaps
     robust_gaps: bool = False  # distrust, per gap, a member far from the others (see combine)
+    members: tuple[str, ...] = ()  # the members' names, in the order of the rows above
 
     def variances(self, bins: np.ndarray, markers: np.ndarray, guide: np.ndarray) -> np.ndarray:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""
@@ -278,7 +279,9 @@ def _variances(bin_mse, marker_factor, exponent, centre, bins, markers, guide) -
     return bin_mse[:, bins] * marker_factor[:, markers] * _guide_factors(exponent, centre, bins, guide)
 
 
-def error_statistics(errors: Samples, n_markers: int, prior_gaps: float, robust_gaps: bool = False) -> ErrorModel:
+def error_statistics(
+    errors: Samples, n_markers: int, prior_gaps: float, robust_gaps: bool = False, members: tuple[str, ...] = ()
+) -> ErrorModel:
     """The error model of ``calibration.fit_error_model`` before calibration (calibration 1), from
     the members' ``errors`` at validation samples (``errors.gaps``: the validation gap of each)."""
     errors, bins, markers, guide, _, runs = errors.arrays()
@@ -324,4 +327,5 @@ def error_statistics(errors: Samples, n_markers: int, prior_gaps: float, robust_
     correlation = np.tile(np.eye(k), (n_bins, 1, 1))
     for b in range(n_bins):
         correlation[b] = pairwise_correlation(z[:, bins == b])
-    return ErrorModel(bin_mse, factor, correlation, np.ones(n_bins), exponent, centre, robust_gaps=robust_gaps)
+    ones = np.ones(n_bins)
+    return ErrorModel(bin_mse, factor, correlation, ones, exponent, centre, robust_gaps=robust_gaps, members=members)

@@ -320,7 +320,7 @@ class AdaptiveFiller(BodyPoseFiller):
         errors = Samples(samples.estimates - take.positions[t, i], samples.bins, i, samples.guide, gaps=samples.gaps)
         calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
         robust = self.robust_gap_weights and robust
-        options = self.calibration, calibrated, self.spread_guide, robust
+        options = self.calibration, calibrated, self.spread_guide, robust, result.names
         error_model = fit_error_model(errors, take.n_markers, self.validation_prior_gaps, *options)
         if probed is None or error_model is None:
             return error_model, None
