@@ -6,8 +6,8 @@ from scipy.stats import spearmanr
 
 from mocap_core import CMU41, SplineInterpolationFiller
 from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.adaptive.ensemble import validation_mask
 from mocap_core.adaptive.members import members_without
+from mocap_core.adaptive.validation import validation_mask
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 from mocap_core.fillers.kalman import KalmanSmootherFiller
 from mocap_core.fillers.trial_pca import TrialPCAFiller

@@ -106,7 +106,7 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
 def test_members_restricted_to_the_wanted_gaps_give_the_same_estimates_there(liu_model_small, sample_takes):
     """A validation pass needs estimates only at its hidden samples: the affine and rigid
     members skip the other gaps and give exactly the same estimates on the wanted ones."""
-    from mocap_core.adaptive.ensemble import validation_mask
+    from mocap_core.adaptive.validation import validation_mask
     from mocap_core.evaluation.protocol import window_gaps
     from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 

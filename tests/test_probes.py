@@ -1,10 +1,10 @@
 import numpy as np
 
 from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.adaptive.ensemble import gap_ids, validation_mask
 from mocap_core.adaptive.probes import gap_probes, mean_pose_distances, unseen_proxies
+from mocap_core.adaptive.validation import validation_mask
 from mocap_core.evaluation.protocol import single_gaps, window_gaps
-from mocap_core.kernels.gaps import gap_runs
+from mocap_core.kernels.gaps import gap_ids, gap_runs
 
 
 def test_each_gap_is_probed_by_its_nearest_marker_seen_throughout(liu_model_small, sample_takes):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mocap_core.adaptive import AdaptiveFiller
-from mocap_core.adaptive.ensemble import validation_rows
+from mocap_core.adaptive.validation import validation_rows
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
 
 

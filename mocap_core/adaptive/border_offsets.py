@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap_core.adaptive.ensemble import gap_ids
 from mocap_core.kernels.continuity import border_distances
+from mocap_core.kernels.gaps import gap_ids
 
 
 @dataclass(frozen=True)

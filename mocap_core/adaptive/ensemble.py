@@ -33,48 +33,10 @@ import numpy as np
 
 from mocap_core.adaptive.scaled_correlation import ScaledCorrelation, pairwise_correlation
 from mocap_core.kernels.continuity import pinned_distance
-from mocap_core.kernels.gaps import gap_runs
 from mocap_core.tuned import DISTANCE_BIN_EDGES_S
 
 N_BINS = len(DISTANCE_BIN_EDGES_S) + 1  # distance bins of the error model
 COMBINE_CHUNK = 65536  # samples combined at once: bounds the work arrays
-
-
-def gap_ids(mask: np.ndarray) -> np.ndarray:
-    """(frames, markers) id of the gap (run of True along frames, per marker) of every True
-    sample of ``mask``, counted in the order of ``np.nonzero`` over (marker, frame); -1 elsewhere."""
-    starts = mask & ~np.vstack([np.zeros((1, mask.shape[1]), dtype=bool), mask[:-1]])
-    order = np.cumsum(starts.T.ravel()).reshape(mask.shape[1], mask.shape[0]).T - 1
-    return np.where(mask, order, -1)
-
-
-def validation_mask(observed: np.ndarray) -> np.ndarray:
-    """(frames, markers) observed samples to hide: every other gap of each marker's missing
-    pattern shifted by half the take."""
-    n = observed.shape[0]
-    shifts = [n // 2, n // 3, (2 * n) // 3, n // 4, (3 * n) // 4]  # the one keeping most of the pattern
-    shift = max(shifts, key=lambda k: int((np.roll(~observed, k, axis=0) & observed).sum()))
-    shifted = np.roll(~observed, shift, axis=0)
-    keep = np.zeros_like(observed)
-    for marker in np.flatnonzero(shifted.any(axis=0) & ~shifted.all(axis=0)):
-        for number, (start, stop) in enumerate(gap_runs(~shifted[:, marker])):
-            if number % 2 == 0:
-                keep[start:stop, marker] = True
-    return keep & observed
-
-
-MIN_VALIDATION_FRAMES = 100  # fewer validated frames hold too few validation gaps
-
-
-def validation_rows(n_frames: int, max_frames: int | None) -> slice:
-    """The frames self-validation runs on: all of them, or every k-th frame of a longer take
-    so that at most ``max_frames`` remain (its cost grows with the take; its error model needs
-    only enough gaps, and every gap of the take keeps its probes)."""
-    if max_frames is None or n_frames <= max_frames:
-        return slice(None)
-    if max_frames < MIN_VALIDATION_FRAMES:
-        raise ValueError(f"validation_frames must be at least {MIN_VALIDATION_FRAMES}, got {max_frames}")
-    return slice(None, None, -(-n_frames // int(max_frames)))
 
 
 def distance_bins(observed: np.ndarray, frame_rate: float) -> np.ndarray:

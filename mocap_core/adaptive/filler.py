@@ -6,39 +6,23 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 from threadpoolctl import threadpool_limits
 
 from mocap_core.adaptive.calibration import fit_error_model
-from mocap_core.adaptive.ensemble import Samples, distance_bins, gap_ids, validation_mask, validation_rows
-from mocap_core.adaptive.members import MEMBER_NAMES, GaussianEstimate, Member, PassContext, members_named
+from mocap_core.adaptive.ensemble import Samples, distance_bins
+from mocap_core.adaptive.members import MEMBER_NAMES, Member, PassContext, fit_gaussian, members_named
 from mocap_core.adaptive.passes import InlineExecutor, PassResult, PendingPass, combine_split, executor_for
-from mocap_core.adaptive.precision import fit_gaussian_map
-from mocap_core.adaptive.probes import gap_factors, gap_probes, mean_pose_distances, unseen_proxies
+from mocap_core.adaptive.probes import gap_factors
+from mocap_core.adaptive.validation import ValidationPlan, validation_plan
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
-from mocap_core.kernels.body_frame import to_world
-from mocap_core.kernels.continuity import bridge_factor, correct_borders
-from mocap_core.kernels.gaussian import conditional
+from mocap_core.kernels.gaps import gap_ids
 from mocap_core.kernels.rigid import distance_spread
-from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
-
-
-@dataclass(frozen=True)
-class ValidationPlan:
-    """Where self-validation hides observed samples, decided before any member runs."""
-
-    check: Take  # the take (or every k-th frame of it) the validation passes run on
-    rows: slice  # the take's frames in ``check``
-    hidden: np.ndarray  # (frames of check, markers) shifted gaps, and probes of the real gaps
-    probed: np.ndarray | None  # the real gap each probe sample stands for (-1 elsewhere); None without probes
-    real_gaps: np.ndarray  # (frames, markers) ``gap_ids`` of the take's missing samples
-    proxies: np.ndarray | None  # seen markers hidden for the whole take, standing for never-seen ones
 
 
 class AdaptiveFiller(BodyPoseFiller):
@@ -203,17 +187,6 @@ class AdaptiveFiller(BodyPoseFiller):
             self._fit_body_space(takes)
         return self
 
-    def _estimate(self, body: np.ndarray, start=None) -> tuple[np.ndarray, np.ndarray, object]:
-        """Conditional estimates from the take's MAP Gaussian, fitted from the prior, or for ``warm_em_iterations``
-        from ``start`` (the validation take's model: the same take with more samples hidden, already close)."""
-        groups, model = pattern_groups(np.isnan(body)), self.body_space_.pose_prior
-        if self.use_take_statistics:
-            iterations = self.n_em_iterations if start is None else self.warm_em_iterations
-            kw = dict(n_iterations=iterations, groups=groups, start=start, accelerated=self.accelerated_em)
-            model = fit_gaussian_map(body, model, self.prior_frames, **kw)
-        completed, variance, _ = conditional(body, model, groups)
-        return completed, variance, model
-
     def fill(self, take: Take) -> FillResult:
         check_is_fitted(self, "body_space_")
         # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
@@ -241,7 +214,7 @@ class AdaptiveFiller(BodyPoseFiller):
         # Self-validation: hide samples in gaps like the take's own (and probes of its gaps),
         # measure every member there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
-        plan = self._validation_plan(take)
+        plan = validation_plan(take, self)
         with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
             real_early = self._start_early(members, take, spread, pool)  # first: the helpers are free till then
             checked = self._start_pass(members, plan.check.with_missing(plan.hidden), spread, pool, wanted=plan.hidden)
@@ -253,9 +226,8 @@ class AdaptiveFiller(BodyPoseFiller):
             if never_seen is not None:
                 unseen = self._validation_error_model(plan.check, plan.proxies, never_seen, robust=False)[0]
                 unseen_model = unseen or seen_model
-            return self._final_combination(
-                take, real.result(self.error_guides), plan, seen_model, unseen_model, factors, pool
-            )
+            result = real.result(self.error_guides)
+            return self._final_combination(take, result, plan, seen_model, unseen_model, factors, pool)
 
     def _unvalidated(self, take: Take, members, spread) -> tuple[np.ndarray, np.ndarray]:
         """Without self-validation: the Gaussian, overridden where a member so marked has an estimate."""
@@ -267,21 +239,6 @@ class AdaptiveFiller(BodyPoseFiller):
                 world = np.where(np.isnan(estimate), world, estimate)
         return world, result.std
 
-    def _validation_plan(self, take: Take) -> ValidationPlan:
-        """The validation take (every k-th frame with ``validation_frames``), its hidden samples and probes."""
-        rows, real_gaps = validation_rows(take.n_frames, self.validation_frames), gap_ids(~take.observed)
-        check = take if rows == slice(None) else take.every_kth_frame(rows.step)
-        hidden, probed = validation_mask(check.observed), None
-        distance = mean_pose_distances(self.body_space_.pose_prior.mean)
-        if self.gap_probes:
-            min_frames, share = int(self.short_gap_s * check.frame_rate) + 1, self.probe_max_missing_share
-            observed = check.observed
-            probes, probed = gap_probes(observed, observed & ~hidden, distance, min_frames, share, real_gaps[rows])
-            hidden = hidden | probes
-        unseen = ~take.observed.any(axis=0)
-        proxies = unseen_proxies(check.observed, distance) if unseen.any() else None
-        return ValidationPlan(check, rows, hidden, probed, real_gaps, proxies)
-
     def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None) -> dict:
         """Start on ``pool`` the members that need no Gaussian."""
         context = PassContext(take, spread, wanted)
@@ -291,7 +248,7 @@ class AdaptiveFiller(BodyPoseFiller):
         """Start every member on ``take``: ``early`` (``_start_early``, started here if None), the
         Gaussian (EM from ``start``) here, then the members that need it (``inline`` ones here)."""
         started = dict(self._start_early(members, take, spread, pool, wanted) if early is None else early)
-        gaussian = self._gaussian_world(take, start)
+        gaussian = fit_gaussian(self, take, start)
         context = PassContext(take, spread, wanted, gaussian)
         later = [m for m in members if m.needs_gaussian]
         for member in sorted(later, key=lambda m: m.inline):  # the helper's work first
@@ -306,9 +263,7 @@ class AdaptiveFiller(BodyPoseFiller):
             return None
         return self._start_pass(members, plan.check.with_missing(plan.proxies), spread, pool, wanted=plan.proxies)
 
-    def _validation_error_model(
-        self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps: int = 0, robust: bool = True
-    ):
+    def _validation_error_model(self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps=0, robust=True):
         """The members' error model measured on ``hidden`` observed samples of ``take`` filled by
         ``checked`` (None without any); with ``probed`` (``adaptive.probes.gap_probes``), the factors
         of the ``n_gaps`` real gaps. ``robust``: False for never-seen markers, whose one gap is the
@@ -327,15 +282,13 @@ class AdaptiveFiller(BodyPoseFiller):
         p = probed[t, i] >= 0
         return error_model, gap_factors(error_model, errors.rows(p), probed[t, i][p], n_gaps, self.probe_prior_gaps)
 
-    def _final_combination(
-        self, take: Take, real: PassResult, plan: ValidationPlan, seen_model, unseen_model, factors, pool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The real pass's members combined by the error models: ``seen_model`` for the markers the
+    def _final_combination(self, take: Take, real: PassResult, plan: ValidationPlan, seen, unseen_model, factors, pool):
+        """The real pass's members combined by the error models: ``seen`` for the markers the
         take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
         world, std = real.estimates[0].copy(), real.std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         unseen = ~take.observed.any(axis=0)
-        for model, part in ((seen_model, ~unseen), (unseen_model, unseen)):
+        for model, part in ((seen, ~unseen), (unseen_model, unseen)):
             if model is None:
                 continue
             t, i = np.nonzero(~take.observed & part[None, :])
@@ -345,23 +298,3 @@ class AdaptiveFiller(BodyPoseFiller):
             world[t, i] = combined
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
         return world, std
-
-    def _gaussian_world(self, take: Take, start=None) -> GaussianEstimate:
-        """The Gaussian estimate in world coordinates, its std from the model, and the model."""
-        body, frames, enough = self._body_poses(take)
-        n, m = take.n_frames, take.n_markers
-        estimate = np.full_like(body, np.nan)
-        variance = np.full_like(body, np.nan)
-        rows = np.flatnonzero(enough)
-        model = None
-        if len(rows):
-            completed, var, model = self._estimate(body[rows], start)
-            share = self.border_max_missing_share if self.border_correction else None
-            completed, scale = correct_borders(body[rows], completed, model, take.observed[rows], share)
-            estimate[rows], variance[rows] = completed, var * scale
-        world = to_world(estimate.reshape(n, m, 3), frames)
-        world = np.where(take.observed[..., None], np.nan, world)
-        std = self.std_inflation * np.sqrt(variance.reshape(n, m, 3).mean(axis=2))
-        if self.border_correction:
-            std = std * np.sqrt(bridge_factor(take.observed, self.residual_time_s * take.frame_rate))
-        return GaussianEstimate(world, std, model)

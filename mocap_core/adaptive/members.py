@@ -17,9 +17,14 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from mocap_core.adaptive.barycentric import barycentric_fill
+from mocap_core.adaptive.precision import fit_gaussian_map
 from mocap_core.fillers.trial_pca import TrialPCAFiller
+from mocap_core.kernels.body_frame import to_world
+from mocap_core.kernels.continuity import bridge_factor, correct_borders
+from mocap_core.kernels.gaussian import conditional
 from mocap_core.kernels.placement import place_unseen
 from mocap_core.kernels.rigid import rigid_bridge
+from mocap_core.kernels.subspace import pattern_groups
 from mocap_core.take import Take
 
 if TYPE_CHECKING:
@@ -43,6 +48,40 @@ class PassContext:
     spread: np.ndarray | None  # ``kernels.rigid.distance_spread`` of the take, for the donor choice
     wanted: np.ndarray | None  # (frames, markers) samples needed (a validation pass); None: all
     gaussian: GaussianEstimate | None = None  # set for the members that need it
+
+
+def fit_gaussian(filler: AdaptiveFiller, take: Take, start=None) -> GaussianEstimate:
+    """The take's Gaussian in one pass (EM from ``start``, a model, if given): its estimate in world
+    coordinates, its std from the model, and the model."""
+    body, frames, enough = filler._body_poses(take)
+    n, m = take.n_frames, take.n_markers
+    estimate = np.full_like(body, np.nan)
+    variance = np.full_like(body, np.nan)
+    rows = np.flatnonzero(enough)
+    model = None
+    if len(rows):
+        completed, var, model = _take_gaussian(filler, body[rows], start)
+        share = filler.border_max_missing_share if filler.border_correction else None
+        completed, scale = correct_borders(body[rows], completed, model, take.observed[rows], share)
+        estimate[rows], variance[rows] = completed, var * scale
+    world = to_world(estimate.reshape(n, m, 3), frames)
+    world = np.where(take.observed[..., None], np.nan, world)
+    std = filler.std_inflation * np.sqrt(variance.reshape(n, m, 3).mean(axis=2))
+    if filler.border_correction:
+        std = std * np.sqrt(bridge_factor(take.observed, filler.residual_time_s * take.frame_rate))
+    return GaussianEstimate(world, std, model)
+
+
+def _take_gaussian(filler: AdaptiveFiller, body: np.ndarray, start=None) -> tuple[np.ndarray, np.ndarray, object]:
+    """Conditional estimates from the take's MAP Gaussian, fitted from the prior, or for ``warm_em_iterations``
+    from ``start`` (the validation take's model: the same take with more samples hidden, already close)."""
+    groups, model = pattern_groups(np.isnan(body)), filler.body_space_.pose_prior
+    if filler.use_take_statistics:
+        iterations = filler.n_em_iterations if start is None else filler.warm_em_iterations
+        kw = dict(n_iterations=iterations, groups=groups, start=start, accelerated=filler.accelerated_em)
+        model = fit_gaussian_map(body, model, filler.prior_frames, **kw)
+    completed, variance, _ = conditional(body, model, groups)
+    return completed, variance, model
 
 
 Estimate = tuple[np.ndarray, np.ndarray | None]

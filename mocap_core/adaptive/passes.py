@@ -104,7 +104,7 @@ class PendingPass:
 def combine_split(pool: Executor, error_model: ErrorModel, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
     """``error_model.combine`` of the samples, those of every other marker (by sample count) on
     ``pool``. A sample's combination depends on its own gap only, so the halves equal the whole
-    up to round-off, provided no gap holds samples of two markers (``adaptive.ensemble.gap_ids``)."""
+    up to round-off, provided no gap holds samples of two markers (``kernels.gaps.gap_ids``)."""
     counts = np.bincount(samples.markers)
     on_helper = np.zeros(len(counts), dtype=bool)
     on_helper[np.argsort(-counts, kind="stable")[1::2]] = True

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mocap_core.adaptive.ensemble import ErrorModel, Samples, gap_ids
-from mocap_core.kernels.gaps import gap_runs
+from mocap_core.adaptive.ensemble import ErrorModel, Samples
+from mocap_core.kernels.gaps import gap_ids, gap_runs
 
 
 def mean_pose_distances(mean_pose: np.ndarray) -> np.ndarray:
