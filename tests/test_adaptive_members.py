@@ -64,6 +64,8 @@ def test_members_are_set_as_text_through_the_parameter_channel(liu_model_small):
     assert [m.name for m in filler.fit().active_members()] == ["gaussian", "rigid"]
     # members run in the combination's order, whatever order they are given in
     assert [m.name for m in members_named(("rigid", "gaussian"))] == ["gaussian", "rigid"]
+    filler.set_params(members="gaussian,affine")  # set_params takes the text form too
+    assert [m.name for m in filler.fit().active_members()] == ["gaussian", "affine"]
 
 
 @pytest.mark.parametrize(

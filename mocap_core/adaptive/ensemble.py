@@ -6,7 +6,7 @@ combine the estimators by their measured error covariance (after Tits et al. 201
    third or a quarter, whichever lands most of it on observed samples) so that the gaps have
    the lengths, the co-missing markers and the density of the real ones; keeping every
    other shifted gap of each marker (so the validation take has at most about 1.5 times the
-   real missing share) and only samples that are observed.
+   real missing share) and only samples that are observed (``adaptive.validation``).
 2. Every estimator fills the validation take; its errors on the hidden samples are binned
    by the sample's distance from the gap borders, ``h = since * until / (since + until)``
    frames (the variance of a residual pinned at both borders grows like h), on a log scale.

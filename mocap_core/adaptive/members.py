@@ -18,6 +18,7 @@ import numpy as np
 
 from mocap_core.adaptive.barycentric import barycentric_fill
 from mocap_core.adaptive.precision import fit_gaussian_map
+from mocap_core.fillers.parameters import parse_name_list
 from mocap_core.fillers.trial_pca import TrialPCAFiller
 from mocap_core.kernels.body_frame import to_world
 from mocap_core.kernels.continuity import bridge_factor, correct_borders
@@ -181,8 +182,10 @@ MEMBERS: tuple[Member, ...] = (Gaussian(), Affine(), Rigid(), Prior(), TakePCA()
 MEMBER_NAMES: tuple[str, ...] = tuple(member.name for member in MEMBERS)
 
 
-def members_named(names: tuple[str, ...] | list[str]) -> tuple[Member, ...]:
-    """The members ``names`` in ``MEMBERS`` order; the Gaussian must be one of them."""
+def members_named(names: tuple[str, ...] | list[str] | str) -> tuple[Member, ...]:
+    """The members ``names`` (or their text form ``"gaussian,rigid"``) in ``MEMBERS`` order; the
+    Gaussian must be one of them."""
+    names = parse_name_list(names) if isinstance(names, str) else tuple(names)
     unknown = sorted(set(names) - set(MEMBER_NAMES))
     if unknown:
         raise ValueError(f"adaptive: unknown member(s) {', '.join(unknown)}; choose from {', '.join(MEMBER_NAMES)}")

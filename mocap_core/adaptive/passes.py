@@ -1,9 +1,9 @@
 """One pass of the adaptive filler's estimators over a take, started on the calling thread and
 collected later, so that the validation pass and the real pass overlap on a helper thread.
 
-The Gaussian (whose model the next pass starts from) and the affine member run where the pass
-is started; rigid bridging, the trained prior's estimate, the placement and the take-only PCA
-go to a helper thread (the real pass's first three before anything else: the helper is free
+The Gaussian (whose model the next pass starts from) and the ``inline`` members (affine) run
+where the pass is started; the others (rigid, prior, placement, take PCA) go to a helper thread,
+those that need no Gaussian first (the real pass's before anything else: the helper is free
 until the validation pass's Gaussian is done). With ``InlineExecutor`` everything runs at
 once on the calling thread. The members are independent, so the fills are identical either way.
 The final combination also runs in two halves by marker, one on a helper (``combine_split``)."""
