@@ -133,7 +133,8 @@ def _example_and_signature(model_dir: Path):
     output = filled_frame(frames, build_filler("adaptive", model).fill(take))
     # frame_rate 0 means "read it from the time_s column": MLflow fills in defaults, so a
     # non-zero default would be a silent frame rate.
-    params = {"frame_rate": 0.0} | {k: v for k, v in fill_time_defaults("adaptive").items() if v is not None}
+    defaults = {k: list(v) if isinstance(v, tuple) else v for k, v in fill_time_defaults("adaptive").items()}
+    params = {"frame_rate": 0.0} | {k: v for k, v in defaults.items() if v is not None}  # names as a 1-D list
     inferred = infer_signature(example, output, params=params)
     return example, ModelSignature(inputs=None, outputs=inferred.outputs, params=inferred.params)
 

@@ -144,7 +144,7 @@ def test_train_logs_registers_and_compares(home, flows, trained):
     local = Path(mlflow.artifacts.download_artifacts("models:/mocap-fill-cmu41@champion"))
     requirements = (local / "requirements.txt").read_text()
     assert "mocap-fill" not in requirements and "ezc3d==" in requirements  # servable from PyPI alone
-    assert (local / "code" / "mocap_core" / "fillers" / "adaptive.py").is_file()
+    assert (local / "code" / "mocap_core" / "adaptive" / "filler.py").is_file()
     assert model.metadata.get_params_schema() is not None and model.metadata.get_input_schema() is None
     from mocap_core import CMU41, read_take
     from mocap_core.io.parquet import result_table
