@@ -32,8 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ablation import trained_prior
 from common import DATA, subject_of
 
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.members import members_without
 from mocap_core.evaluation.scoring import scenarios
-from mocap_core.fillers.adaptive import AdaptiveFiller
 from mocap_core.fillers.parameters import parse_int_list
 from mocap_core.io.c3d import read_take
 from mocap_core.kernels.placement import fit_placements, place_unseen
@@ -64,8 +65,8 @@ def main(argv=None) -> int:
         placements = prior.body_space_.placements
         unweighted = dataclasses.replace(placements, take_local=None)
         fillers = {
-            "adaptive without it": AdaptiveFiller(prior_model=prior, placement_estimator=False),
-            "adaptive": AdaptiveFiller(prior_model=prior),
+            "adaptive without it": AdaptiveFiller(prior_model=prior, members=members_without("placement")).fit(),
+            "adaptive": AdaptiveFiller(prior_model=prior).fit(),
         }
         for name, take in own:
             oracle = fit_placements([take])  # the held-out take's own placement, truth included

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.result import FillResult
-from mocap_core.take import Take, gap_runs
+from mocap_core.take import Take
 
 
 def missing_samples(take: Take) -> dict[str, int]:

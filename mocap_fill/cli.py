@@ -25,9 +25,10 @@ from mocap_core.io.files import atomic_write
 from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated
 from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import model_identity, save_model
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
-from mocap_core.take import Take, gap_runs, model_mismatch
+from mocap_core.take import Take, model_mismatch
 from mocap_fill.inputs import check_fits, expand_inputs, inputs_with_outputs, resolve_marker_set
 from mocap_fill.progress import progress, say, set_verbosity
 

@@ -3,11 +3,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from mocap_core import CMU41
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.barycentric import affine_weights, barycentric_fill, second_moments
+from mocap_core.adaptive.members import members_without
+from mocap_core.adaptive.passes import InlineExecutor
+from mocap_core.adaptive.precision import fit_gaussian_map
 from mocap_core.evaluation.protocol import rmse_per_marker
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.fillers.adaptive_pass import InlineExecutor
-from mocap_core.kernels.barycentric import affine_weights, barycentric_fill, second_moments
-from mocap_core.kernels.precision import fit_gaussian_map
 
 
 def _head_gap(take):
@@ -32,15 +33,15 @@ def test_weights_sum_to_one_and_fit_a_rigid_head_better_than_the_gaussian(liu_mo
     assert abs(weights.sum() - 1.0) < 1e-9 and variance >= 0.0
     estimate, _ = barycentric_fill(gapped.positions, model)
     assert not np.isnan(estimate[removed]).any()
-    gaussian = AdaptiveFiller(
-        prior_model=liu_model_small,
-        rigid_bridging=False,
-        barycentric_estimator=False,
-        take_pca_estimator=False,
-        prior_estimator=False,
-        placement_estimator=False,
-        border_correction=False,
-    ).fill(gapped)
+    gaussian = (
+        AdaptiveFiller(
+            prior_model=liu_model_small,
+            members=("gaussian",),
+            border_correction=False,
+        )
+        .fit()
+        .fill(gapped)
+    )
     affine_rmse = rmse_per_marker(take.positions, estimate, removed)
     gaussian_rmse = rmse_per_marker(take.positions, gaussian.take.positions, removed)
     assert affine_rmse < 20.0 and affine_rmse < 0.7 * gaussian_rmse, (affine_rmse, gaussian_rmse)
@@ -70,26 +71,30 @@ def test_affine_member_improves_the_shoulders_that_define_the_body_frame(liu_mod
     gapped = held_out.with_missing(removed)
 
     def rmse(**params):
-        estimate = AdaptiveFiller(prior_model=liu_model, take_pca_estimator=False, **params).fill(gapped)
+        estimate = AdaptiveFiller(prior_model=liu_model, **params).fit().fill(gapped)
         return rmse_per_marker(held_out.positions, estimate.take.positions, removed)
 
-    with_affine, without = rmse(), rmse(barycentric_estimator=False)
+    with_affine = rmse(members=members_without("take-pca"))
+    without = rmse(members=members_without("take-pca", "affine"))
     assert with_affine < 0.95 * without, (with_affine, without)
 
 
 def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_estimate(liu_model_small, sample_takes):
     """A marker hidden for the whole take: rigid bridging has no estimate, and the Gaussian's
     and the affine member's errors are still correlated as measured on the samples they share."""
+    from mocap_core.adaptive.scaled_correlation import pairwise_correlation
     from mocap_core.kernels.rigid import distance_spread
-    from mocap_core.kernels.scaled_correlation import pairwise_correlation
 
     take = sample_takes["85_02.c3d"]
     removed = np.zeros(take.observed.shape, dtype=bool)
     removed[:, CMU41.index("RTHI")] = True
     gapped = take.with_missing(removed & take.observed)
-    filler = AdaptiveFiller(prior_model=liu_model_small, take_pca_estimator=False).fit()
-    pending = filler._start_pass(gapped, distance_spread(gapped.positions), InlineExecutor())
-    estimates, _, _, _ = pending.result()
+    filler = AdaptiveFiller(prior_model=liu_model_small, members=members_without("take-pca")).fit()
+    members = filler.active_members()
+    pending = filler._start_pass(members, gapped, distance_spread(gapped.positions), InlineExecutor())
+    result = pending.result()
+    assert result.names == ("gaussian", "affine", "rigid", "prior", "placement")
+    estimates = result.estimates
     t, i = np.nonzero(removed & take.observed)
     errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()
@@ -103,8 +108,8 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
 def test_members_restricted_to_the_wanted_gaps_give_the_same_estimates_there(liu_model_small, sample_takes):
     """A validation pass needs estimates only at its hidden samples: the affine and rigid
     members skip the other gaps and give exactly the same estimates on the wanted ones."""
+    from mocap_core.adaptive.validation import validation_mask
     from mocap_core.evaluation.protocol import window_gaps
-    from mocap_core.kernels.ensemble import validation_mask
     from mocap_core.kernels.rigid import distance_spread, rigid_bridge
 
     take = sample_takes["85_02.c3d"]

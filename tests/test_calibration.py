@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from mocap_core.adaptive import AdaptiveFiller
 from mocap_core.evaluation.protocol import window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
 
 
 @pytest.mark.slow
@@ -19,7 +19,7 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
             removed = window_gaps(take.n_frames, take.n_markers, n_missing, 120, 0) & take.observed
             gapped = take.with_missing(removed)
             for guide in ratios:
-                result = AdaptiveFiller(prior_model=liu_model, spread_guide=guide).fill(gapped)
+                result = AdaptiveFiller(prior_model=liu_model, spread_guide=guide).fit().fill(gapped)
                 use = removed & result.filled
                 ratios[guide].append(np.abs(result.take.positions - take.positions)[use] / result.std_mm[use][:, None])
 
@@ -31,9 +31,9 @@ def test_the_spread_guide_brings_the_coverage_closer_to_68_and_95(liu_model, cmu
 
 
 def test_the_guide_factor_is_the_power_of_the_guide_over_its_centre_per_member():
-    """``ErrorModel._adjust`` skips the members without a slope; the others get (q / centre) ** g,
+    """``ErrorModel.guide_factors`` skips the members without a slope; the others get (q / centre) ** g,
     1 where q is missing or not positive."""
-    from mocap_core.kernels.ensemble import N_BINS, ErrorModel
+    from mocap_core.adaptive.ensemble import N_BINS, ErrorModel
 
     rng = np.random.default_rng(4)
     k, s = 3, 50
@@ -48,5 +48,5 @@ def test_the_guide_factor_is_the_power_of_the_guide_over_its_centre_per_member()
     expected = (guide / centre[:, bins]) ** exponent[:, None]
     expected[0, :5] = 1.0
     expected[2, 5:8] = 1.0
-    np.testing.assert_allclose(model._adjust(bins, guide), expected, rtol=1e-14)
-    np.testing.assert_allclose(model._adjust(bins, guide, [2]), expected[2:], rtol=1e-14)
+    np.testing.assert_allclose(model.guide_factors(bins, guide), expected, rtol=1e-14)
+    np.testing.assert_allclose(model.guide_factors(bins, guide, [2]), expected[2:], rtol=1e-14)

@@ -154,7 +154,7 @@ def test_only_fitted_trained_fillers_are_saved(tmp_path, liu_model_small):
     from sklearn.exceptions import NotFittedError
 
     from mocap_core import LiuMcMillanFiller
-    from mocap_core.fillers.adaptive import AdaptiveFiller
+    from mocap_core.adaptive import AdaptiveFiller
 
     with pytest.raises(NotFittedError):
         save_model(LiuMcMillanFiller(), tmp_path / "m")

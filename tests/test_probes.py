@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.probes import gap_probes, mean_pose_distances, unseen_proxies
+from mocap_core.adaptive.validation import validation_mask
 from mocap_core.evaluation.protocol import single_gaps, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.kernels.ensemble import gap_ids, validation_mask
-from mocap_core.kernels.probes import gap_probes, mean_pose_distances, unseen_proxies
-from mocap_core.take import gap_runs
+from mocap_core.kernels.gaps import gap_ids, gap_runs
 
 
 def test_each_gap_is_probed_by_its_nearest_marker_seen_throughout(liu_model_small, sample_takes):
@@ -72,7 +72,7 @@ def test_gap_probes_help_single_two_second_gaps_on_a_held_out_subject(liu_model,
         removed = single_gaps(held_out.n_frames, held_out.n_markers, 5, 240, seed) & held_out.observed
         gapped = held_out.with_missing(removed)
         for probes in errors:
-            filled = AdaptiveFiller(prior_model=liu_model, gap_probes=probes).fill(gapped).take.positions
+            filled = AdaptiveFiller(prior_model=liu_model, gap_probes=probes).fit().fill(gapped).take.positions
             errors[probes].append(((filled - held_out.positions) ** 2).sum(axis=2)[removed])
     with_probes, without = (float(np.sqrt(np.concatenate(errors[k]).mean())) for k in (True, False))
     assert with_probes < 0.95 * without, (with_probes, without)

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from mocap_core.adaptive import AdaptiveFiller
+from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples
 from mocap_core.evaluation.protocol import rmse_per_marker, window_gaps
-from mocap_core.fillers.adaptive import AdaptiveFiller
-from mocap_core.kernels.ensemble import N_BINS, ErrorModel
 
 
 def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():
@@ -20,14 +20,14 @@ def test_a_member_far_off_over_one_gap_loses_its_weight_there_only():
     estimates = rng.normal(size=(k, s, 3)) * 2.0  # errors around the truth, 0
     estimates[2, :per_gap] += 100.0
     guide = np.full((k, s), np.nan)
-    plain = ErrorModel(*args).combine(estimates, bins, markers, guide, gaps=gaps)
-    robust = ErrorModel(*args, robust_gaps=True).combine(estimates, bins, markers, guide, gaps=gaps)
+    plain = ErrorModel(*args).combine(Samples(estimates, bins, markers, guide, gaps=gaps))
+    robust = ErrorModel(*args, robust_gaps=True).combine(Samples(estimates, bins, markers, guide, gaps=gaps))
     off, fine = slice(0, per_gap), slice(per_gap, s)
     assert np.abs(robust[0][off]).mean() < 0.1 * np.abs(plain[0][off]).mean()
     # where the members agree as their error model expects, the weights barely move
     assert np.abs(robust[0][fine] - plain[0][fine]).mean() < 0.25 * np.abs(plain[0][fine]).mean()
     assert np.abs(robust[0][fine]).mean() < 1.1 * np.abs(plain[0][fine]).mean()
-    without_gaps = ErrorModel(*args, robust_gaps=True).combine(estimates, bins, markers, guide)
+    without_gaps = ErrorModel(*args, robust_gaps=True).combine(Samples(estimates, bins, markers, guide))
     np.testing.assert_array_equal(without_gaps[0], plain[0])
 
 
@@ -40,6 +40,6 @@ def test_robust_gap_weights_help_on_a_held_out_subject(liu_model, held_out):
         removed = window_gaps(held_out.n_frames, held_out.n_markers, n_missing, 120, 0) & held_out.observed
         gapped = held_out.with_missing(removed)
         for robust in squares:
-            filled = AdaptiveFiller(prior_model=liu_model, robust_gap_weights=robust).fill(gapped).take.positions
+            filled = AdaptiveFiller(prior_model=liu_model, robust_gap_weights=robust).fit().fill(gapped).take.positions
             squares[robust] += rmse_per_marker(held_out.positions, filled, removed) ** 2
     assert squares[True] < 0.99**2 * squares[False], squares

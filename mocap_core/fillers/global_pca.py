@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.fillers.body_space import BodyPoseFiller, BodySpace
 from mocap_core.io import model_checks as checks
@@ -19,7 +20,15 @@ from mocap_core.take import Take
 
 
 class GlobalPCAFiller(BodyPoseFiller):
-    """Least-squares fill from one PCA of all training poses in the body frame."""
+    """Least-squares fill from one PCA of all training poses in the body frame.
+
+    Parameters
+    ----------
+    global_variance : float, default 0.99
+        Share of the training poses' variance the PCA keeps.
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    """
 
     method = "global-pca"
     FILL_TIME_PARAMS = ("min_observed_markers",)
@@ -49,6 +58,7 @@ class GlobalPCAFiller(BodyPoseFiller):
 
     @one_blas_thread()
     def fill(self, take: Take) -> FillResult:
+        check_is_fitted(self, "global_model_")
         body, frames, enough = self._body_poses(take)
         filled, solvable = self.global_estimate(body, enough, missing_patterns(np.isnan(body)))
         return self._to_result(take, filled, frames, solvable)

@@ -13,10 +13,12 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.kernels.continuity import short_gap_mask
+from mocap_core.kernels.gaps import gap_runs
 from mocap_core.result import FillResult, merge_estimate
-from mocap_core.take import Take, gap_runs
+from mocap_core.take import Take
 
 
 class _InterpolationFiller(BaseEstimator):
@@ -28,12 +30,14 @@ class _InterpolationFiller(BaseEstimator):
 
     def fit(self, takes: Sequence[Take] = ()) -> _InterpolationFiller:
         """Nothing to learn; present so every method runs through the same API."""
+        self.fitted_ = True
         return self
 
     def _interpolate(self, frames: np.ndarray, known: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def fill(self, take: Take) -> FillResult:
+        check_is_fitted(self, "fitted_")
         estimate = np.full_like(take.positions, np.nan)
         observed = take.observed
         frames = np.arange(take.n_frames)
@@ -59,6 +63,16 @@ class _InterpolationFiller(BaseEstimator):
 
 
 class LinearInterpolationFiller(_InterpolationFiller):
+    """Linear interpolation of every coordinate across each gap.
+
+    Parameters
+    ----------
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers count as a blackout.
+    max_blackout_s : float, default 0.1
+        Blackouts longer than this many seconds are left missing.
+    """
+
     method = "linear"
 
     def _interpolate(self, frames, known, values, query):
@@ -66,7 +80,15 @@ class LinearInterpolationFiller(_InterpolationFiller):
 
 
 class SplineInterpolationFiller(_InterpolationFiller):
-    """Cubic spline through every observed sample of the marker."""
+    """Cubic spline through every observed sample of the marker.
+
+    Parameters
+    ----------
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers count as a blackout.
+    max_blackout_s : float, default 0.1
+        Blackouts longer than this many seconds are left missing.
+    """
 
     method = "spline"
 
@@ -87,5 +109,5 @@ def spline_on_short_gaps(take: Take, estimate: np.ndarray, max_gap_frames: float
     short = short_gap_mask(take.observed, max_gap_frames)
     if not short.any():
         return estimate
-    spline = SplineInterpolationFiller().fill(take).take.positions
+    spline = SplineInterpolationFiller().fit().fill(take).take.positions
     return np.where(short[..., None], spline, estimate)

@@ -48,6 +48,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
 
 from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.subspace import pattern_groups
@@ -128,6 +129,32 @@ def ppca_missing(
 
 
 class KalmanSmootherFiller(BaseEstimator):
+    """Burke & Lasenby (2016): a Kalman smoother in a PCA subspace of the take's poses
+    (module docstring).
+
+    Parameters
+    ----------
+    min_cum_sv : float, default 0.9975
+        Share of the singular values' sum the subspace keeps.
+    observation_var : float, default 1e-3
+        Observation noise variance, in mm².
+    process_noise_scale : float, default 1.0
+        Factor of the random walk's covariance (from frame-to-frame differences).
+    coordinates : {"auto", "world", "centre"}, default "auto"
+        Coordinates of the pose model: world, relative to the subject's moving centre, or
+        world where the take has ``min_complete_frames`` complete frames.
+    min_complete_frames : int, default 50
+        Fewer complete frames: the subspace is fitted by PPCA with missing values.
+    n_components_missing : int, default 20
+        Components of that PPCA.
+    n_iterations : int, default 40
+        EM iterations of that PPCA.
+    tolerance : float, default 1e-3
+        The PPCA's EM stops when its loadings change by less than this share of their largest.
+    min_observed_markers : int, default 4
+        Frames with fewer observed markers are left missing.
+    """
+
     method = "kalman"
 
     def __init__(
@@ -154,6 +181,7 @@ class KalmanSmootherFiller(BaseEstimator):
 
     def fit(self, takes: Sequence[Take] = ()) -> KalmanSmootherFiller:
         """Nothing to learn from other takes: the model is built from the take being filled."""
+        self.fitted_ = True
         return self
 
     def _smooth(self, z, observed, mean, comps, var, q, r) -> np.ndarray:
@@ -194,6 +222,7 @@ class KalmanSmootherFiller(BaseEstimator):
 
     @one_blas_thread()  # per-frame k x k inverses
     def fill(self, take: Take) -> FillResult:
+        check_is_fitted(self, "fitted_")
         if self.coordinates not in ("auto", "world", "centre"):
             raise ValueError(f"coordinates must be 'auto', 'world' or 'centre', got {self.coordinates!r}")
         n = take.n_frames

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap_core.kernels.continuity import border_distances
-from mocap_core.kernels.ensemble import gap_ids
+from mocap_core.kernels.gaps import gap_ids
 
 
 @dataclass(frozen=True)
