@@ -79,7 +79,7 @@ def run_pipeline_demo(workdir: Path, seed: int = 0) -> dict:
     from pipelines import settings
 
     settings.configure(workdir / "state")
-    from pipelines.commands import record_events_as_they_arrive, settle_prefect_events
+    from pipelines.prefect_events import record_events_as_they_arrive, settle_prefect_events
 
     record_events_as_they_arrive()
     from pipelines import flows
