@@ -41,7 +41,7 @@ def _py_c3d_parameters(path) -> dict:
 def _written(path, tmp_path):
     take = read_take(path)
     target = tmp_path / path.name
-    write_filled_c3d(path, LinearInterpolationFiller().fill(take).take, target)
+    write_filled_c3d(path, LinearInterpolationFiller().fit().fill(take).take, target)
     return target
 
 

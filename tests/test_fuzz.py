@@ -156,7 +156,7 @@ def check_mutant(mutant: Mutant, folder: Path) -> tuple[str, str]:
     target.parent.mkdir(exist_ok=True)
     try:
         take = read_take_isolated(path, timeout_s=TIMEOUT_S)
-        result = LinearInterpolationFiller().fill(take)
+        result = LinearInterpolationFiller().fit().fill(take)
         write_filled_c3d_isolated(path, result.take, target, timeout_s=TIMEOUT_S)
         back = read_take(target, take.marker_set)  # our own output: safe to read in this process
     except C3DError as exc:
