@@ -115,6 +115,7 @@ def test_a_file_too_large_for_memory_fails_alone(tmp_path):
     assert not list(out.glob(".*.part*"))
 
 
+@pytest.mark.slow  # fills a dozen takes while watching the folder, then kills the fill
 def test_an_output_never_appears_without_its_fill_json(tmp_path):
     """A fill of twelve takes, watched while it runs and killed half-way: every output seen has
     its fill.json beside it; a rerun completes every take and leaves no temporary file."""
