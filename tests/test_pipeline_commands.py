@@ -97,8 +97,8 @@ def test_ui_stops_its_mlflow_server_on_sigterm_and_sigint(sig, tmp_path):
 
 @pytest.mark.slow
 def test_pipeline_ingest_that_succeeds_prints_no_traceback(tmp_path):
-    """Run twice on one home (the second finds every take unchanged and ends fastest, when the
-    recorder's interrupted writes used to log 'Error flushing 1 events' with CancelledError)."""
+    """Run twice on one home: the second finds every take unchanged and ends fastest, where a
+    server stopped while its task-run recorder still writes logs 'Error flushing 1 events'."""
     manifest = str(ROOT / "data_manifests" / "samples.csv")
     for _ in range(2):
         done = _run("pipeline", "ingest", "--home", str(tmp_path / "home"), manifest, cwd=tmp_path)
