@@ -88,7 +88,8 @@ def test_parallel_evaluation_gives_the_same_numbers(sample_takes, liu_model_smal
                 np.testing.assert_array_equal(
                     two["scenarios"][group][label][name]["rmse_mm_per_seed"], cell["rmse_mm_per_seed"]
                 )
-    assert one["frames_filled"] == two["frames_filled"] == 2 * len(scenarios([5, 10])) * takes[0].n_frames
+    cases = sum(len(s.cases(takes[0], seed)) for s in scenarios([5, 10]) for seed in (0, 1))
+    assert one["frames_filled"] == two["frames_filled"] == cases * takes[0].n_frames
 
 
 def test_single_gap_scenario_gives_each_marker_one_gap(sample_takes):

@@ -45,3 +45,47 @@ def rmse_per_marker(truth: np.ndarray, estimate: np.ndarray, scored: np.ndarray)
         return float("nan")
     err = ((truth - estimate) ** 2).sum(axis=-1)[scored]
     return float(np.sqrt(err.mean()))
+
+
+def gap_runs(removed: np.ndarray) -> list[tuple[int, int, int]]:
+    """(marker, first frame, frame after the last) of every run of True in a (frames, markers) mask."""
+    padded = np.zeros((removed.shape[0] + 2, removed.shape[1]), dtype=np.int8)
+    padded[1:-1] = removed
+    edges = np.diff(padded, axis=0)
+    starts, stops = np.nonzero(edges.T == 1), np.nonzero(edges.T == -1)
+    return list(zip(starts[0].tolist(), starts[1].tolist(), stops[1].tolist(), strict=True))
+
+
+def noisy_borders(
+    positions: np.ndarray, removed: np.ndarray, amplitude: float, seed: int, width: int = 3
+) -> np.ndarray:
+    """A copy of ``positions`` where the ``width`` frames on each side of every gap of ``removed``
+    drift along one random direction per gap by a ramp up to ``amplitude`` (full next to the gap,
+    ``amplitude / width`` at the outermost frame), as a half-occluded marker's centroid does.
+    Only samples observed and not removed move; a sample between two gaps closer than
+    2 x ``width`` frames takes both ramps."""
+    rng = np.random.default_rng([seed, 1])
+    out = positions.copy()
+    n_frames = positions.shape[0]
+    kept = ~np.isnan(positions[..., 0]) & ~removed
+    ramp = amplitude * np.arange(width, 0, -1) / width
+    for marker, start, stop in gap_runs(removed):
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        for frames in (np.arange(start - 1, start - 1 - width, -1), np.arange(stop, stop + width)):
+            inside = (frames >= 0) & (frames < n_frames)
+            frames, steps = frames[inside], ramp[inside]
+            moved = kept[frames, marker]
+            out[frames[moved], marker] += steps[moved, None] * direction
+    return out
+
+
+def jumped(positions: np.ndarray, distance: float, seed: int) -> np.ndarray:
+    """A copy of ``positions`` with the second half of the frames (from ``n_frames // 2``) moved
+    by ``distance`` along one random direction: two takes joined, or a teleport."""
+    rng = np.random.default_rng([seed, 2])
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    out = positions.copy()
+    out[positions.shape[0] // 2 :] += distance * direction
+    return out

@@ -10,6 +10,16 @@ so samples missing in the original are never scored):
 - ``single``: 5 markers each missing for one 2-second gap somewhere inside the take, the rest
   complete (complete frames remain, as in Gløersen & Federolf's evaluation).
 - ``short``: 5 markers missing in gaps of exactly 3, 6 or 11 frames (under 0.1 s at 120 Hz).
+- ``noisy``: the protocol at N=5 with clean borders, and with the 3 observed samples on each side
+  of every gap drifting by a ramp up to 10 or 40 mm (one random direction per gap); scored against
+  the clean truth.
+- ``jump``: the protocol at N=5 on the take with its second half moved by 1 m (input and truth).
+- ``sparse``: takes of at least 20 s only; 5 markers each missing for one 2-second gap, 3 draws.
+
+Every cell is scored three times: over all removed samples (``rmse_mm`` and the keys beside it,
+the pooled number), over the samples of markers the gapped take shows at least once (``seen``)
+and over those of markers it never shows (``never_seen``). ``max_error_mm`` is the largest 3-D
+error of any filled sample.
 """
 
 from __future__ import annotations
@@ -22,13 +32,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from mocap_core.evaluation.parallel import map_in_processes
-from mocap_core.evaluation.protocol import single_gaps, window_gaps
+from mocap_core.evaluation.protocol import jumped, noisy_borders, single_gaps, window_gaps
 from mocap_core.take import Take
 
 LONG_GAPS = ((1, 2.0), (3, 5.0), (5, 10.0))
 SHORT_GAP_FRAMES = (3, 6, 11)  # below 0.1 s at 120 Hz
 SPLINE_SCENARIO_MISSING = 8
 SINGLE_GAP = (5, 2.0)  # markers, seconds
+BORDER_DRIFT_MM = (10.0, 40.0)
+JUMP_MM = 1000.0
+SPARSE = (5, 2.0, 20.0, 3)  # markers, gap seconds, shortest take in seconds, draws per seed
+SUBSETS = ("seen", "never_seen")
 
 
 @dataclass(frozen=True)
@@ -40,6 +54,26 @@ class Scenario:
     clear_ends: bool = False
     window_frames: int = 0  # a fixed gap length in frames, with an equal observed stretch between gaps
     single_gap: bool = False  # one gap of window_s per chosen marker, not one per window
+    border_mm: float = 0.0  # the largest drift of the observed samples next to each gap
+    jump_mm: float = 0.0  # the take's second half moved by this much
+    min_take_s: float = 0.0  # shorter takes are left out
+    draws: int = 1  # independent gap draws per seed
+
+    def cases(self, take: Take, seed: int) -> list[tuple[Take, np.ndarray, Take]]:
+        """(truth, removed samples, gapped input) for each draw; none for a take too short."""
+        if take.n_frames < self.min_take_s * take.frame_rate:
+            return []
+        if self.jump_mm:
+            take = take.with_positions(jumped(take.positions, self.jump_mm, seed))
+        out = []
+        for draw in range(self.draws):
+            draw_seed = seed if self.draws == 1 else seed * 1000 + draw
+            mask = self.mask(take, draw_seed)
+            gapped = take.with_missing(mask)
+            if self.border_mm:
+                gapped = gapped.with_positions(noisy_borders(gapped.positions, mask, self.border_mm, draw_seed))
+            out.append((take, mask, gapped))
+        return out
 
     def mask(self, take: Take, seed: int) -> np.ndarray:
         if self.single_gap:
@@ -67,10 +101,16 @@ def scenarios(missing: Iterable[int] = (5, 8, 10, 15, 20)) -> list[Scenario]:
     n, s = SINGLE_GAP
     out.append(Scenario("single", f"{n} x one {s:g} s gap", n, s, single_gap=True))
     out += [Scenario("short", f"5 x {f} frames", 5, 0.0, clear_ends=True, window_frames=f) for f in SHORT_GAP_FRAMES]
+    out.append(Scenario("noisy", "N=5, clean borders", 5, 1.0))
+    out += [Scenario("noisy", f"N=5, borders {mm:g} mm", 5, 1.0, border_mm=mm) for mm in BORDER_DRIFT_MM]
+    out.append(Scenario("jump", f"N=5, {JUMP_MM / 1000:g} m jump", 5, 1.0, jump_mm=JUMP_MM))
+    n, s, shortest, draws = SPARSE
+    label = f"{n} x one {s:g} s gap, takes >= {shortest:g} s"
+    out.append(Scenario("sparse", label, n, s, single_gap=True, min_take_s=shortest, draws=draws))
     return out
 
 
-SCENARIO_GROUPS = ("protocol", "S1", "S2", "long", "single", "short")
+SCENARIO_GROUPS = ("protocol", "S1", "S2", "long", "single", "short", "noisy", "jump", "sparse")
 
 
 def select_scenarios(plan: list[Scenario], groups: Iterable[str] | None) -> list[Scenario]:
@@ -96,10 +136,12 @@ def matched_ratio(cells: Mapping[str, dict], ours: str, other: str) -> float:
     return float(np.sqrt(sum(mine["sum_sq_per_seed"]) / sum(theirs["sum_sq_per_seed"])))
 
 
-def _summary(per_seed: list[tuple[float, int, int]]) -> dict:
-    rmse = [float(np.sqrt(s / f)) if f else float("nan") for s, f, _ in per_seed]
-    filled = sum(f for _, f, _ in per_seed)
-    scored = sum(c for _, _, c in per_seed)
+def _summary(per_seed: list[tuple[float, int, int, float]]) -> dict:
+    """Mean and spread over seeds of (sum sq, filled, scored, largest sq) per seed."""
+    rmse = [float(np.sqrt(s / f)) if f else float("nan") for s, f, _, _ in per_seed]
+    filled = sum(f for _, f, _, _ in per_seed)
+    scored = sum(c for _, _, c, _ in per_seed)
+    largest = [float(np.sqrt(m)) if f else float("nan") for _, f, _, m in per_seed]
     return {
         "rmse_mm": float(np.nanmean(rmse)) if np.isfinite(rmse).any() else float("nan"),
         "rmse_std_mm": float(np.nanstd(rmse)) if np.isfinite(rmse).any() else float("nan"),
@@ -107,9 +149,11 @@ def _summary(per_seed: list[tuple[float, int, int]]) -> dict:
         "filled_share": filled / scored if scored else float("nan"),
         "scored_samples": scored,
         # raw sums, so results of several runs (folds) can be pooled exactly
-        "sum_sq_per_seed": [s for s, _, _ in per_seed],
-        "filled_per_seed": [f for _, f, _ in per_seed],
-        "scored_per_seed": [c for _, _, c in per_seed],
+        "sum_sq_per_seed": [s for s, _, _, _ in per_seed],
+        "filled_per_seed": [f for _, f, _, _ in per_seed],
+        "scored_per_seed": [c for _, _, c, _ in per_seed],
+        "max_error_mm": float(np.nanmax(largest)) if np.isfinite(largest).any() else float("nan"),
+        "max_error_mm_per_seed": largest,
     }
 
 
@@ -149,7 +193,8 @@ def evaluate(
             step(number * fills, len(jobs) * fills, f"{scenario.group} {scenario.label}, seed {seed}")
         key = f"{scenario.group}/{scenario.label}"
         for name in methods:
-            per_method.setdefault(key, {}).setdefault(name, []).append(tuple(totals[name]))
+            for subset, values in totals[name].items():
+                per_method.setdefault(key, {}).setdefault(name, {}).setdefault(subset, []).append(tuple(values))
             results["fill_seconds"][name] += seconds[name]
             for other, (sum_sq, count) in common[name].items():
                 acc = common_sums.setdefault(key, {}).setdefault(name, {}).setdefault(other, [[], []])
@@ -162,7 +207,9 @@ def evaluate(
         results["frames_filled"] += frames
     for scenario in plan:
         key = f"{scenario.group}/{scenario.label}"
-        cells = {name: _summary(values) for name, values in per_method[key].items()}
+        cells = {}
+        for name, by_subset in per_method[key].items():
+            cells[name] = _summary(by_subset["all"]) | {subset: _summary(by_subset[subset]) for subset in SUBSETS}
         for name, others in common_sums.get(key, {}).items():
             cells[name]["on_common"] = {
                 other: {"sum_sq_per_seed": sums, "count_per_seed": counts} for other, (sums, counts) in others.items()
@@ -181,17 +228,18 @@ def evaluate(
 
 
 def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mapping[str, object]):
-    """One scenario and seed over every take: per method (sum sq, filled, scored), calibration
-    counts, fill seconds, the frames filled; and per ordered pair of methods (a, b), a's sum
-    of squared errors and the count over the samples both filled."""
-    totals = {m: [0.0, 0, 0] for m in methods}
+    """One scenario and seed over every take: per method and subset (all, seen, never seen) the
+    sum sq, filled, scored and largest sq, calibration counts, fill seconds, the frames filled; and
+    per ordered pair of methods (a, b), a's sum of squared errors and the count over the samples
+    both filled."""
+    totals = {m: {subset: [0.0, 0, 0, 0.0] for subset in ("all", *SUBSETS)} for m in methods}
     common = {a: {b: [0.0, 0] for b in methods if b != a} for a in methods}
     calib: dict[str, list[int]] = {}
     seconds = {m: 0.0 for m in methods}
     frames = 0
-    for take in takes:
-        mask = scenario.mask(take, seed)
-        gapped = take.with_missing(mask)
+    for take, mask, gapped in (case for t in takes for case in scenario.cases(t, seed)):
+        seen = gapped.observed.any(axis=0)
+        subsets = {"all": mask, "seen": mask & seen, "never_seen": mask & ~seen}
         filled, squared = {}, {}
         for name, method in methods.items():
             t0 = time.perf_counter()
@@ -202,9 +250,8 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
                 _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
             filled[name] = mask & ~np.isnan(estimate[..., 0])
             squared[name] = ((estimate - take.positions) ** 2).sum(axis=-1)  # squared 3-D errors
-            totals[name][0] += float(squared[name][filled[name]].sum())
-            totals[name][1] += int(filled[name].sum())
-            totals[name][2] += int(mask.sum())
+            for subset, scored in subsets.items():
+                _add_errors(totals[name][subset], squared[name], filled[name] & scored, scored)
         for a, others in common.items():
             for b, acc in others.items():
                 both = filled[a] & filled[b]
@@ -212,6 +259,15 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
                 acc[1] += int(both.sum())
         frames += take.n_frames
     return totals, calib, seconds, frames, common
+
+
+def _add_errors(acc: list, squared: np.ndarray, filled: np.ndarray, scored: np.ndarray) -> None:
+    """Add one take's sum of squared errors, filled and scored counts and largest squared error."""
+    errors = squared[filled]
+    acc[0] += float(errors.sum())
+    acc[1] += int(filled.sum())
+    acc[2] += int(scored.sum())
+    acc[3] = max(acc[3], float(errors.max())) if errors.size else acc[3]
 
 
 def _add_calibration(calib: dict, name: str, truth, estimate, std_mm, scored) -> None:
