@@ -2,14 +2,18 @@
 
     python benchmarks/ablation.py [--data cmu41|gait_pig] [--missing 5,8,10,15,20] [--seeds 0]
                                   [--json out.json] [--variants a,b] [--subjects k]
+                                  [--scenarios noisy,jump,sparse]
 
 For each subject of ../shared/data/<data> (cmu41: CMU 41-marker set, subject from the file name;
 gait_pig: the 59 Plug-in-Gait markers, subject = the first 5 characters of the name), models
 are trained on the other subjects only (LiuMcMillanFiller, which is also the adaptive filler's
 prior model) and the subject's takes are filled under every scenario of
 ``mocap_core.evaluation.scoring``; errors are pooled over all held-out takes. ``--subjects k``
-keeps every k-th subject (for quick iterations; final numbers use all). Prints one table with
-every method and scenario, and the calibration of every method that reports a std.
+keeps every k-th subject (for quick iterations; final numbers use all); ``--scenarios`` keeps
+those scenario groups (default all). Prints one table with every method and scenario (RMSE over
+all removed samples), the same over the samples of markers the gapped take shows ("seen") and
+over the never-seen ones, the largest error of any filled sample, and the calibration of every
+method that reports a std.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from common import DATA, machine, subject_of
 
 from mocap_core import CMU41, LiuMcMillanFiller
 from mocap_core.adaptive.members import MEMBER_NAMES, members_without
-from mocap_core.evaluation.scoring import evaluate, matched_ratio
+from mocap_core.evaluation.scoring import SCENARIO_GROUPS, SUBSETS, evaluate, matched_ratio
 from mocap_core.fillers.parameters import parse_assignments, parse_int_list
 from mocap_core.fillers.registry import build_filler, check_settings
 from mocap_core.io.c3d import read_take
@@ -91,6 +95,25 @@ def trained_prior(data: str, subject: str, train: list, cache: str) -> LiuMcMill
     return model
 
 
+def _pooled_cell(subsets: dict) -> dict:
+    """RMSE, share filled and largest error over all removed samples, and the same under ``seen``
+    and ``never_seen``."""
+
+    def summary(v: list) -> dict:
+        return {
+            "rmse_mm": float(np.sqrt(v[0] / v[1])) if v[1] else None,
+            "filled_share": v[1] / v[2] if v[2] else None,
+            "max_error_mm": float(v[3]) if v[1] else None,
+            "scored_samples": v[2],
+        }
+
+    return summary(subsets["all"]) | {subset: summary(subsets[subset]) for subset in SUBSETS}
+
+
+def _mm(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--data", default="cmu41", choices=("cmu41", "gait_pig"))
@@ -102,6 +125,7 @@ def main() -> int:
     parser.add_argument("--set", action="append", default=[], help="adaptive parameter key=value")
     parser.add_argument("--json", default="")
     parser.add_argument("--cache", default="/tmp/mocap_fill_ablation_cache", help="trained priors ('' = none)")
+    parser.add_argument("--scenarios", default=",".join(SCENARIO_GROUPS), help="scenario groups to run")
     parser.add_argument("--train-only", action="store_true", help="train (and cache) the priors, no evaluation")
     args = parser.parse_args()
     extra = check_settings("adaptive", parse_assignments(args.set, "--set"))
@@ -114,7 +138,9 @@ def main() -> int:
         folds[subject(name)].append(name)
     n_subjects = len(folds)
     folds = dict(sorted(folds.items())[:: args.subjects])
-    pooled: dict = defaultdict(lambda: defaultdict(lambda: [0.0, 0, 0]))
+    groups = [g for g in args.scenarios.split(",") if g]
+    # (group, label) -> method -> subset -> sum sq, filled, scored, largest error
+    pooled: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(lambda: [0.0, 0, 0, 0.0])))
     calibration: dict = defaultdict(lambda: [0, 0, 0])
     common: dict = defaultdict(lambda: [0.0, 0])  # (scenario, method, other): sum sq, count on shared samples
     order: list[str] = []
@@ -136,6 +162,7 @@ def main() -> int:
             methods,
             missing=missing,
             seeds=seeds,
+            groups=groups,
             progress=lambda msg, s=subject: print(f"{s} {msg}", file=sys.stderr, flush=True),
         )
         for method, value in res["fill_seconds"].items():
@@ -150,16 +177,14 @@ def main() -> int:
                         shared = common[(f"{group}/{label}", method, other)]
                         shared[0] += sum(c["sum_sq_per_seed"])
                         shared[1] += sum(c["count_per_seed"])
-                    acc = pooled[(group, label)][method]
-                    acc[0] += sum(cell["sum_sq_per_seed"])
-                    acc[1] += sum(cell["filled_per_seed"])
-                    acc[2] += sum(cell["scored_per_seed"])
+                    for subset, part in (("all", cell), *((s, cell[s]) for s in SUBSETS)):
+                        acc = pooled[(group, label)][method][subset]
+                        acc[0] += sum(part["sum_sq_per_seed"])
+                        acc[1] += sum(part["filled_per_seed"])
+                        acc[2] += sum(part["scored_per_seed"])
+                        acc[3] = max(acc[3], np.nan_to_num(part["max_error_mm"]))
     table = {
-        f"{g}/{lab}": {
-            m: {"rmse_mm": float(np.sqrt(v[0] / v[1])) if v[1] else None, "filled_share": v[1] / v[2] if v[2] else None}
-            for m, v in cells.items()
-        }
-        for (g, lab), cells in pooled.items()
+        f"{g}/{lab}": {m: _pooled_cell(subsets) for m, subsets in cells.items()} for (g, lab), cells in pooled.items()
     }
     for (label, method, other), (sum_sq, count) in common.items():  # pooled over folds, in evaluate's form
         shared = {"sum_sq_per_seed": [sum_sq], "count_per_seed": [count]}
@@ -180,6 +205,15 @@ def main() -> int:
                 text += f" ({c['filled_share']:.0%})"
             cells.append(text)
         print(f"| {method} | " + " | ".join(cells) + " |")
+    for subset in SUBSETS:
+        print(f"\nthe same over the {subset.replace('_', '-')} samples only (largest error of a filled sample after /)")
+        print("| method | " + " | ".join(labels) + " |")
+        print("|---" * (len(labels) + 1) + "|")
+        for method in order:
+            cells = [table[lab][method][subset] for lab in labels]
+            print(
+                f"| {method} | " + " | ".join(f"{_mm(c['rmse_mm'])} / {_mm(c['max_error_mm'])}" for c in cells) + " |"
+            )
     if "adaptive" in order and len(order) > 1:
         print("\nadaptive / each other method on the samples both fill (max over the peers, then each)")
         peers = [m for m in order if m != "adaptive" and m not in VARIANTS]
@@ -207,6 +241,8 @@ def main() -> int:
             "data": args.data,
             "subjects": sorted(folds),
             "seeds": seeds,
+            "scenario_groups": groups,
+            "methods": order,
             "calibration": {
                 f"{m}|{k}": {"within_1_std": v[0] / v[2], "within_2_std": v[1] / v[2]}
                 for (m, k), v in calibration.items()

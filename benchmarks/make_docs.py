@@ -47,13 +47,22 @@ COLUMNS = {  # scenario key in the JSON -> column header
     "short/5 x 6 frames": "6 fr",
     "short/5 x 11 frames": "11 fr",
 }
+REAL_GAP_COLUMNS = {  # the real-gap scenarios, in loso_real_gaps_<dataset>.json
+    "noisy/N=5 clean borders": "N=5 clean",
+    "noisy/N=5 borders 10 mm": "N=5 borders 10 mm",
+    "noisy/N=5 borders 40 mm": "N=5 borders 40 mm",
+    "jump/N=5 1 m jump": "N=5 1-m jump",
+    "sparse/5 x one 2 s gap in takes of 20 s or more": "sparse: one 2-s gap, takes >= 20 s",
+}
+SUBSET_NAMES = {"": "all (pooled)", "seen": "seen", "never_seen": "never seen"}
 README_COLUMNS = ("protocol/N=5", "protocol/N=10", "protocol/N=20", "S1/S1", "long/1 x 2 s", "long/5 x 10 s")
 SCENARIOS_TEXT = (
     "Scenarios: N=k, k markers missing with a new random set every second (Liu & McMillan's protocol); "
     "S1/S2, the paper's spline scenarios (8 markers; S1 keeps the take's ends clear); "
     "AxB s, A markers each missing for B s continuously; one 2-s gap, 5 markers each missing once for 2 s; "
     "3/6/11 fr, 5 markers in gaps of 3, 6 or 11 frames. RMSE in mm per missing marker, pooled over the "
-    "held-out takes; a method that leaves samples unfilled shows the share it filled in brackets, and its "
+    "held-out takes and over the seen and never-seen markers' samples (the real-gap tables also give each apart); "
+    "a method that leaves samples unfilled shows the share it filled in brackets, and its "
     "RMSE is over those samples only. The peers are faithful: `trial-pca` is Gløersen & Federolf's "
     "PredictMissingMarkers (R2; within 0.3 % of a transcription of the original code where a frame is complete), "
     "`kalman` Burke & Lasenby's low-dimensional Kalman smoother (within 0.92-1.05x of MoGapFill where frames are "
@@ -210,8 +219,51 @@ def loso_section(dataset: str) -> list[str]:
         "member (as `border_offset_s=0`).",
         "",
         *placement_sections(dataset),
+        *real_gap_section(dataset),
     ]
     return out
+
+
+def real_gap_section(dataset: str) -> list[str]:
+    """The noisy-border, jump and sparse scenarios, each over all removed samples, the seen markers' and the
+    never-seen markers' samples, and the largest error of a filled sample."""
+    name = f"loso_real_gaps_{dataset}.json"
+    if not (RESULTS / name).is_file():
+        return []
+    data = load(name)
+    columns = [c for c in REAL_GAP_COLUMNS if c in data["table"]]
+    methods = [m for m in (*PEERS, "adaptive") if m in data["table"][columns[0]]]
+    rows = []
+    for method in methods:
+        for subset, label in SUBSET_NAMES.items():
+            cells = [data["table"][c][method] for c in columns]
+            cells = [cell.get(subset, {}) if subset else cell for cell in cells]
+            texts = ["-" if not cell.get("scored_samples") and subset else cell_text(cell) for cell in cells]
+            rows.append([f"**{method}**" if method == "adaptive" else method, label, *texts])
+    seen = [{m: data["table"][c][m]["seen"] for m in methods} for c in columns]
+    rows.append(["adaptive / best peer", "seen", *(ratio_text(best_peer_ratio(cells)) for cells in seen)])
+    largest = [[m] + [mm(data["table"][c][m]["max_error_mm"]) for c in columns] for m in methods]
+    subjects = len(data["subjects"])
+    return [
+        "### Real gaps: noisy borders, a jump, long takes with few gaps (seed 0)",
+        "",
+        "Noisy borders: the protocol's gaps at N=5, with the 3 observed samples on each side of every gap drifting "
+        "by a ramp up to 10 or 40 mm (one random direction per gap), scored against the clean truth. Jump: the "
+        "take's second half moved by 1 m. Sparse: takes of at least 20 s only, 5 markers each with one 2-s gap, "
+        f"3 draws. Leave-one-subject-out over {subjects} subjects (`python benchmarks/ablation.py --data {dataset} "
+        "--scenarios noisy,jump,sparse`). Each method's RMSE is given over all removed samples, over the samples "
+        "of markers the gapped take shows at least once (seen) and over those of markers it never shows "
+        "(never seen; '-' where there are none).",
+        "",
+        *table(["method", "samples", *(REAL_GAP_COLUMNS[c] for c in columns)], rows),
+        "",
+        "Largest 3-D error of any filled sample, mm:",
+        "",
+        *table(["method", *(REAL_GAP_COLUMNS[c] for c in columns)], largest),
+        "",
+        stamp_line(name, data, methods),
+        "",
+    ]
 
 
 def adaptive_alone(dataset: str, seed0: dict) -> list[str]:

@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument(
         "--scenarios",
         default="all",
-        help="all, or some of protocol,S1,S2,long,single,short (comma-separated): the gap scenarios to run",
+        help="all, or some of protocol,S1,S2,long,single,short,noisy,jump,sparse (comma-separated): the gap scenarios",
     )
     evaluate.set_defaults(func=cmd_evaluate)
 

@@ -16,7 +16,7 @@ def _by_label(group: str) -> dict[str, Scenario]:
 
 def test_new_groups_are_selectable():
     assert {"noisy", "jump", "sparse"} <= set(SCENARIO_GROUPS)
-    assert set(_by_label("noisy")) == {"N=5, clean borders", "N=5, borders 10 mm", "N=5, borders 40 mm"}
+    assert set(_by_label("noisy")) == {"N=5 clean borders", "N=5 borders 10 mm", "N=5 borders 40 mm"}
     with pytest.raises(ValueError, match="unknown scenario group"):
         select_scenarios(scenarios(), ["noisey"])
 
@@ -24,9 +24,9 @@ def test_new_groups_are_selectable():
 def test_border_ramp_moves_only_the_observed_border_samples(sample_takes):
     take = sample_takes["85_02.c3d"]
     noisy = _by_label("noisy")
-    _, clean_mask, clean = noisy["N=5, clean borders"].cases(take, 4)[0]
-    truth, mask, gapped = noisy["N=5, borders 10 mm"].cases(take, 4)[0]
-    _, mask40, gapped40 = noisy["N=5, borders 40 mm"].cases(take, 4)[0]
+    _, clean_mask, clean = noisy["N=5 clean borders"].cases(take, 4)[0]
+    truth, mask, gapped = noisy["N=5 borders 10 mm"].cases(take, 4)[0]
+    _, mask40, gapped40 = noisy["N=5 borders 40 mm"].cases(take, 4)[0]
     np.testing.assert_array_equal(mask, clean_mask)  # the same gaps as the clean scenario
     np.testing.assert_array_equal(mask, mask40)
     np.testing.assert_array_equal(truth.positions, take.positions)  # scored against the clean truth

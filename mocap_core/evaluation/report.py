@@ -45,6 +45,30 @@ def _table(rows: dict[str, dict[str, dict]], methods: list[str], with_spread: bo
     return lines
 
 
+def _subset_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[str]:
+    """Per scenario and method: RMSE over the seen samples / over the never-seen samples."""
+    labels = list(rows)
+    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    for method in methods:
+        cells = []
+        for label in labels:
+            cell = rows[label][method]
+            parts = [
+                "-" if cell[s]["scored_samples"] == 0 else _fmt(cell[s]["rmse_mm"]) for s in ("seen", "never_seen")
+            ]
+            cells.append(" / ".join(parts))
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _largest_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[str]:
+    labels = list(rows)
+    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    for method in methods:
+        lines.append(f"| {method} | " + " | ".join(_fmt(rows[lab][method]["max_error_mm"]) for lab in labels) + " |")
+    return lines
+
+
 def _matched_table(scenarios: dict[str, dict], methods: list[str], ours: str) -> list[str]:
     """Per scenario, ``ours``' RMSE over each other method's on the samples both filled."""
     rows = {label: cells for group in scenarios.values() for label, cells in group.items()}
@@ -205,6 +229,32 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
     if others:
         md += ["", "## Spline scenarios, long gaps, one 2-s gap per marker and short gaps", ""]
         md += _table(others, methods)
+    real = {label: cells for group in ("noisy", "jump", "sparse") for label, cells in sc.get(group, {}).items()}
+    if real:
+        md += [
+            "",
+            "## Real gaps: noisy borders, a jump, long takes with few gaps",
+            "",
+            "Noisy borders: the 3 observed samples on each side of every gap drift by a ramp up to 10 or 40 mm "
+            "(one random direction per gap), scored against the clean truth. Jump: the take's second half moved "
+            "by 1 m. Sparse: takes of at least 20 s, 5 markers each with one 2-s gap, 3 draws per seed.",
+            "",
+        ]
+        md += _table(real, methods)
+    rows = {label: cells for group in sc.values() for label, cells in group.items()}
+    md += [
+        "",
+        "## Seen and never-seen markers",
+        "",
+        "RMSE in mm over the samples of markers the gapped take shows at least once (seen) / over the samples of "
+        "markers it never shows (never seen; '-' where there are none). The tables above pool both.",
+        "",
+        *_subset_table(rows, methods),
+        "",
+        "## Largest error of a filled sample (mm)",
+        "",
+        *_largest_table(rows, methods),
+    ]
     if ours in methods and len(methods) > 1:
         md += [
             "",
@@ -249,6 +299,8 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
         "- S1: 8 markers, set changing every second, first and last second complete. "
         "S2: the same with gaps also at the start and end.",
         "- Long gaps: 1, 3 and 5 markers missing continuously for 2, 5 and 10 s (a new set per period).",
+        "- Noisy borders and the jump use the gaps of the protocol at N=5 (the same gaps for a given seed); "
+        "sparse leaves out takes shorter than 20 s.",
         "- Every method fills exactly the same gapped takes. A method that leaves samples unfilled is scored "
         "on what it filled, and the share filled is shown.",
         f"- Seeds: {results['seeds']}. Test takes:",

@@ -101,11 +101,11 @@ def scenarios(missing: Iterable[int] = (5, 8, 10, 15, 20)) -> list[Scenario]:
     n, s = SINGLE_GAP
     out.append(Scenario("single", f"{n} x one {s:g} s gap", n, s, single_gap=True))
     out += [Scenario("short", f"5 x {f} frames", 5, 0.0, clear_ends=True, window_frames=f) for f in SHORT_GAP_FRAMES]
-    out.append(Scenario("noisy", "N=5, clean borders", 5, 1.0))
-    out += [Scenario("noisy", f"N=5, borders {mm:g} mm", 5, 1.0, border_mm=mm) for mm in BORDER_DRIFT_MM]
-    out.append(Scenario("jump", f"N=5, {JUMP_MM / 1000:g} m jump", 5, 1.0, jump_mm=JUMP_MM))
+    out.append(Scenario("noisy", "N=5 clean borders", 5, 1.0))
+    out += [Scenario("noisy", f"N=5 borders {mm:g} mm", 5, 1.0, border_mm=mm) for mm in BORDER_DRIFT_MM]
+    out.append(Scenario("jump", f"N=5 {JUMP_MM / 1000:g} m jump", 5, 1.0, jump_mm=JUMP_MM))
     n, s, shortest, draws = SPARSE
-    label = f"{n} x one {s:g} s gap, takes >= {shortest:g} s"
+    label = f"{n} x one {s:g} s gap in takes of {shortest:g} s or more"  # MLflow-safe: no comma
     out.append(Scenario("sparse", label, n, s, single_gap=True, min_take_s=shortest, draws=draws))
     return out
 
