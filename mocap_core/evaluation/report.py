@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mocap_core.evaluation.scoring import matched_ratio
+from mocap_core.evaluation.report_tables import largest_table, matched_table, rmse_table, subset_table
 from mocap_core.io.files import atomic_write
 
 
@@ -22,65 +22,6 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[package] = "not installed"
     return out
-
-
-def _fmt(value: float) -> str:
-    return "n/a" if value is None or not np.isfinite(value) else f"{value:.1f}"
-
-
-def _table(rows: dict[str, dict[str, dict]], methods: list[str], with_spread: bool = True) -> list[str]:
-    labels = list(rows)
-    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
-    for method in methods:
-        cells = []
-        for label in labels:
-            cell = rows[label][method]
-            text = _fmt(cell["rmse_mm"])
-            if with_spread and len(cell["rmse_mm_per_seed"]) > 1:
-                text += f" ± {_fmt(cell['rmse_std_mm'])}"
-            if cell["filled_share"] < 0.9995:
-                text += f" ({cell['filled_share']:.1%} filled)"
-            cells.append(text)
-        lines.append(f"| {method} | " + " | ".join(cells) + " |")
-    return lines
-
-
-def _subset_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[str]:
-    """Per scenario and method: RMSE over the seen samples / over the never-seen samples."""
-    labels = list(rows)
-    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
-    for method in methods:
-        cells = []
-        for label in labels:
-            cell = rows[label][method]
-            parts = [
-                "-" if cell[s]["scored_samples"] == 0 else _fmt(cell[s]["rmse_mm"]) for s in ("seen", "never_seen")
-            ]
-            cells.append(" / ".join(parts))
-        lines.append(f"| {method} | " + " | ".join(cells) + " |")
-    return lines
-
-
-def _largest_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[str]:
-    labels = list(rows)
-    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
-    for method in methods:
-        lines.append(f"| {method} | " + " | ".join(_fmt(rows[lab][method]["max_error_mm"]) for lab in labels) + " |")
-    return lines
-
-
-def _matched_table(scenarios: dict[str, dict], methods: list[str], ours: str) -> list[str]:
-    """Per scenario, ``ours``' RMSE over each other method's on the samples both filled."""
-    rows = {label: cells for group in scenarios.values() for label, cells in group.items()}
-    labels = list(rows)
-    lines = ["| against | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
-    for other in (m for m in methods if m != ours):
-        cells = []
-        for label in labels:
-            ratio = matched_ratio(rows[label], ours, other) if other in rows[label] else float("nan")
-            cells.append("n/a" if not np.isfinite(ratio) else f"{ratio:.2f}")
-        lines.append(f"| {other} | " + " | ".join(cells) + " |")
-    return lines
 
 
 # Interpolating baselines: their errors are an order of magnitude above the others', so they
@@ -220,7 +161,7 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
         "",
     ]
     if "protocol" in sc:
-        md += _table(sc["protocol"], methods)
+        md += rmse_table(sc["protocol"], methods)
     else:
         md += ["Not run (see the scenarios chosen)."]
     others = {
@@ -228,7 +169,7 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
     }
     if others:
         md += ["", "## Spline scenarios, long gaps, one 2-s gap per marker and short gaps", ""]
-        md += _table(others, methods)
+        md += rmse_table(others, methods)
     real = {label: cells for group in ("noisy", "jump", "sparse") for label, cells in sc.get(group, {}).items()}
     if real:
         md += [
@@ -240,7 +181,7 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
             "by 1 m. Sparse: takes of at least 20 s, 5 markers each with one 2-s gap, 3 draws per seed.",
             "",
         ]
-        md += _table(real, methods)
+        md += rmse_table(real, methods)
     rows = {label: cells for group in sc.values() for label, cells in group.items()}
     md += [
         "",
@@ -249,11 +190,11 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
         "RMSE in mm over the samples of markers the gapped take shows at least once (seen) / over the samples of "
         "markers it never shows (never seen; '-' where there are none). The tables above pool both.",
         "",
-        *_subset_table(rows, methods),
+        *subset_table(rows, methods),
         "",
         "## Largest error of a filled sample (mm)",
         "",
-        *_largest_table(rows, methods),
+        *largest_table(rows, methods),
     ]
     if ours in methods and len(methods) > 1:
         md += [
@@ -265,7 +206,7 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
             "no credit for it here.",
             "",
         ]
-        md += _matched_table(sc, methods, ours)
+        md += matched_table(sc, methods, ours)
     if results.get("stage_ms_per_frame"):
         md += [
             "",
