@@ -150,8 +150,12 @@ def test_evaluate_command_writes_the_report(model_dir, tmp_path, capsys):
             # NaN only where a method filled nothing (a 10 s gap covers these short takes)
             assert all(np.isfinite(v["rmse_mm"]) or v["filled_share"] == 0 for v in cell.values())
             assert np.isfinite(cell["liu2006"]["rmse_mm"])
+    assert {"noisy", "jump", "sparse"} <= set(results["scenarios"])
+    jump = results["scenarios"]["jump"]["N=5 1 m jump"]["liu2006"]
+    assert jump["max_error_mm"] >= jump["rmse_mm"] > 0 and set(jump["seen"]) == set(jump["never_seen"])
     assert set(results["stage_ms_per_frame"]) == {"N=5", "N=10"}
     text = (report / "report.md").read_text()
+    assert "## Seen and never-seen markers" in text and "## Largest error of a filled sample (mm)" in text
     assert text.index("| method |") < text.index("![") < text.index("## Protocol")
     matched = text[text.index("## adaptive against each method on the samples both fill") :]
     assert "| trial-pca | " in matched and "| kalman | " in matched
