@@ -1,15 +1,10 @@
-"""Scoring gap fillers on takes with known ground truth, all methods on the same gaps.
+"""Scoring gap fillers on takes with known ground truth, all methods on the same gaps (the
+scenarios are in ``mocap_core.evaluation.scenario_plan``).
 
-Scenarios (masks of samples to remove; only samples observed in the original are removed,
-so samples missing in the original are never scored):
-- ``protocol``: the paper's: for each N, N random markers missing per 1-second window.
-- ``S1``: 8 markers missing with the set changing every second, the first and last second
-  complete (gaps only in the middle); ``S2``: the same, but the gaps also cover the start
-  and the end of the take.
-- ``long``: 1, 3 or 5 markers missing continuously for 2, 5 or 10 seconds.
-- ``single``: 5 markers each missing for one 2-second gap somewhere inside the take, the rest
-  complete (complete frames remain, as in Gløersen & Federolf's evaluation).
-- ``short``: 5 markers missing in gaps of exactly 3, 6 or 11 frames (under 0.1 s at 120 Hz).
+Every cell is scored three times: over all removed samples (``rmse_mm`` and the keys beside it,
+the pooled number), over the samples of markers the gapped take shows at least once (``seen``)
+and over those of markers it never shows (``never_seen``). ``max_error_mm`` is the largest 3-D
+error of any filled sample.
 """
 
 from __future__ import annotations
@@ -17,73 +12,18 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
 from mocap_core.evaluation.parallel import map_in_processes
-from mocap_core.evaluation.protocol import single_gaps, window_gaps
+from mocap_core.evaluation.scenario_plan import (  # noqa: F401 (SCENARIO_GROUPS: re-exported)
+    SCENARIO_GROUPS,
+    SUBSETS,
+    Scenario,
+    scenarios,
+    select_scenarios,
+)
 from mocap_core.take import Take
-
-LONG_GAPS = ((1, 2.0), (3, 5.0), (5, 10.0))
-SHORT_GAP_FRAMES = (3, 6, 11)  # below 0.1 s at 120 Hz
-SPLINE_SCENARIO_MISSING = 8
-SINGLE_GAP = (5, 2.0)  # markers, seconds
-
-
-@dataclass(frozen=True)
-class Scenario:
-    group: str  # protocol, S1, S2, long
-    label: str  # the row name in tables
-    n_missing: int
-    window_s: float
-    clear_ends: bool = False
-    window_frames: int = 0  # a fixed gap length in frames, with an equal observed stretch between gaps
-    single_gap: bool = False  # one gap of window_s per chosen marker, not one per window
-
-    def mask(self, take: Take, seed: int) -> np.ndarray:
-        if self.single_gap:
-            n_missing = min(self.n_missing, take.n_markers)
-            gap = max(1, round(self.window_s * take.frame_rate))
-            return single_gaps(take.n_frames, take.n_markers, n_missing, gap, seed) & take.observed
-        window = self.window_frames or max(1, round(self.window_s * take.frame_rate))
-        n_missing = min(self.n_missing, take.n_markers)
-        mask = window_gaps(take.n_frames, take.n_markers, n_missing, window, seed)
-        if self.window_frames:
-            # every other window complete, so each gap lasts exactly window_frames
-            mask[(np.arange(take.n_frames) // window) % 2 == 1] = False
-        if self.clear_ends:
-            edge = max(1, round(take.frame_rate))
-            mask[:edge] = False
-            mask[-edge:] = False
-        return mask & take.observed
-
-
-def scenarios(missing: Iterable[int] = (5, 8, 10, 15, 20)) -> list[Scenario]:
-    out = [Scenario("protocol", f"N={n}", n, 1.0) for n in missing]
-    out.append(Scenario("S1", "S1", SPLINE_SCENARIO_MISSING, 1.0, clear_ends=True))
-    out.append(Scenario("S2", "S2", SPLINE_SCENARIO_MISSING, 1.0))
-    out += [Scenario("long", f"{n} x {s:g} s", n, s) for n, s in LONG_GAPS]
-    n, s = SINGLE_GAP
-    out.append(Scenario("single", f"{n} x one {s:g} s gap", n, s, single_gap=True))
-    out += [Scenario("short", f"5 x {f} frames", 5, 0.0, clear_ends=True, window_frames=f) for f in SHORT_GAP_FRAMES]
-    return out
-
-
-SCENARIO_GROUPS = ("protocol", "S1", "S2", "long", "single", "short")
-
-
-def select_scenarios(plan: list[Scenario], groups: Iterable[str] | None) -> list[Scenario]:
-    """The scenarios of ``groups`` (all when None), refusing a name that is not a group."""
-    if groups is None:
-        return plan
-    groups = list(groups)
-    unknown = [g for g in groups if g not in SCENARIO_GROUPS]
-    if unknown or not groups:
-        raise ValueError(
-            f"unknown scenario group(s) {', '.join(unknown) or '(none)'}: use {', '.join(SCENARIO_GROUPS)}"
-        )
-    return [s for s in plan if s.group in groups]
 
 
 def matched_ratio(cells: Mapping[str, dict], ours: str, other: str) -> float:
@@ -96,10 +36,12 @@ def matched_ratio(cells: Mapping[str, dict], ours: str, other: str) -> float:
     return float(np.sqrt(sum(mine["sum_sq_per_seed"]) / sum(theirs["sum_sq_per_seed"])))
 
 
-def _summary(per_seed: list[tuple[float, int, int]]) -> dict:
-    rmse = [float(np.sqrt(s / f)) if f else float("nan") for s, f, _ in per_seed]
-    filled = sum(f for _, f, _ in per_seed)
-    scored = sum(c for _, _, c in per_seed)
+def _summary(per_seed: list[tuple[float, int, int, float]]) -> dict:
+    """Mean and spread over seeds of (sum sq, filled, scored, largest sq) per seed."""
+    rmse = [float(np.sqrt(s / f)) if f else float("nan") for s, f, _, _ in per_seed]
+    filled = sum(f for _, f, _, _ in per_seed)
+    scored = sum(c for _, _, c, _ in per_seed)
+    largest = [float(np.sqrt(m)) if f else float("nan") for _, f, _, m in per_seed]
     return {
         "rmse_mm": float(np.nanmean(rmse)) if np.isfinite(rmse).any() else float("nan"),
         "rmse_std_mm": float(np.nanstd(rmse)) if np.isfinite(rmse).any() else float("nan"),
@@ -107,9 +49,11 @@ def _summary(per_seed: list[tuple[float, int, int]]) -> dict:
         "filled_share": filled / scored if scored else float("nan"),
         "scored_samples": scored,
         # raw sums, so results of several runs (folds) can be pooled exactly
-        "sum_sq_per_seed": [s for s, _, _ in per_seed],
-        "filled_per_seed": [f for _, f, _ in per_seed],
-        "scored_per_seed": [c for _, _, c in per_seed],
+        "sum_sq_per_seed": [s for s, _, _, _ in per_seed],
+        "filled_per_seed": [f for _, f, _, _ in per_seed],
+        "scored_per_seed": [c for _, _, c, _ in per_seed],
+        "max_error_mm": float(np.nanmax(largest)) if np.isfinite(largest).any() else float("nan"),
+        "max_error_mm_per_seed": largest,
     }
 
 
@@ -149,7 +93,8 @@ def evaluate(
             step(number * fills, len(jobs) * fills, f"{scenario.group} {scenario.label}, seed {seed}")
         key = f"{scenario.group}/{scenario.label}"
         for name in methods:
-            per_method.setdefault(key, {}).setdefault(name, []).append(tuple(totals[name]))
+            for subset, values in totals[name].items():
+                per_method.setdefault(key, {}).setdefault(name, {}).setdefault(subset, []).append(tuple(values))
             results["fill_seconds"][name] += seconds[name]
             for other, (sum_sq, count) in common[name].items():
                 acc = common_sums.setdefault(key, {}).setdefault(name, {}).setdefault(other, [[], []])
@@ -162,7 +107,9 @@ def evaluate(
         results["frames_filled"] += frames
     for scenario in plan:
         key = f"{scenario.group}/{scenario.label}"
-        cells = {name: _summary(values) for name, values in per_method[key].items()}
+        cells = {}
+        for name, by_subset in per_method[key].items():
+            cells[name] = _summary(by_subset["all"]) | {subset: _summary(by_subset[subset]) for subset in SUBSETS}
         for name, others in common_sums.get(key, {}).items():
             cells[name]["on_common"] = {
                 other: {"sum_sq_per_seed": sums, "count_per_seed": counts} for other, (sums, counts) in others.items()
@@ -181,17 +128,18 @@ def evaluate(
 
 
 def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mapping[str, object]):
-    """One scenario and seed over every take: per method (sum sq, filled, scored), calibration
-    counts, fill seconds, the frames filled; and per ordered pair of methods (a, b), a's sum
-    of squared errors and the count over the samples both filled."""
-    totals = {m: [0.0, 0, 0] for m in methods}
+    """One scenario and seed over every take: per method and subset (all, seen, never seen) the
+    sum sq, filled, scored and largest sq, calibration counts, fill seconds, the frames filled; and
+    per ordered pair of methods (a, b), a's sum of squared errors and the count over the samples
+    both filled."""
+    totals = {m: {subset: [0.0, 0, 0, 0.0] for subset in ("all", *SUBSETS)} for m in methods}
     common = {a: {b: [0.0, 0] for b in methods if b != a} for a in methods}
     calib: dict[str, list[int]] = {}
     seconds = {m: 0.0 for m in methods}
     frames = 0
-    for take in takes:
-        mask = scenario.mask(take, seed)
-        gapped = take.with_missing(mask)
+    for take, mask, gapped in (case for t in takes for case in scenario.cases(t, seed)):
+        seen = gapped.observed.any(axis=0)
+        subsets = {"all": mask, "seen": mask & seen, "never_seen": mask & ~seen}
         filled, squared = {}, {}
         for name, method in methods.items():
             t0 = time.perf_counter()
@@ -202,9 +150,8 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
                 _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
             filled[name] = mask & ~np.isnan(estimate[..., 0])
             squared[name] = ((estimate - take.positions) ** 2).sum(axis=-1)  # squared 3-D errors
-            totals[name][0] += float(squared[name][filled[name]].sum())
-            totals[name][1] += int(filled[name].sum())
-            totals[name][2] += int(mask.sum())
+            for subset, scored in subsets.items():
+                _add_errors(totals[name][subset], squared[name], filled[name] & scored, scored)
         for a, others in common.items():
             for b, acc in others.items():
                 both = filled[a] & filled[b]
@@ -212,6 +159,15 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
                 acc[1] += int(both.sum())
         frames += take.n_frames
     return totals, calib, seconds, frames, common
+
+
+def _add_errors(acc: list, squared: np.ndarray, filled: np.ndarray, scored: np.ndarray) -> None:
+    """Add one take's sum of squared errors, filled and scored counts and largest squared error."""
+    errors = squared[filled]
+    acc[0] += float(errors.sum())
+    acc[1] += int(filled.sum())
+    acc[2] += int(scored.sum())
+    acc[3] = max(acc[3], float(errors.max())) if errors.size else acc[3]
 
 
 def _add_calibration(calib: dict, name: str, truth, estimate, std_mm, scored) -> None:
