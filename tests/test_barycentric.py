@@ -94,9 +94,8 @@ def test_estimator_correlation_is_measured_without_the_estimator_that_has_no_est
     pending = filler._start_pass(members, gapped, distance_spread(gapped.positions), InlineExecutor())
     result = pending.result()
     assert result.names == ("gaussian", "affine", "rigid", "prior", "placement")
-    estimates = result.estimates
     t, i = np.nonzero(removed & take.observed)
-    errors = estimates[:, t, i] - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
+    errors = result.at(t, i) - take.positions[t, i]  # gaussian, affine, rigid (all NaN), prior, placement
     assert np.isnan(errors[2]).all() and not np.isnan(errors[[0, 1, 3]]).any()
     corr = pairwise_correlation(errors)
     a, b = errors[0].ravel(), errors[1].ravel()

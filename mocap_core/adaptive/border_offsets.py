@@ -78,3 +78,28 @@ def remove_border_offsets(estimates: np.ndarray, borders: Borders, tau_frames: f
         g = b.gap[part]
         change = entry_offset[..., g, :] * from_entry + exit_offset[..., g, :] * from_exit
         estimates[..., b.frames[part], b.markers[part], :] -= change
+
+
+def remove_border_offsets_at(estimates: np.ndarray, at: np.ndarray, borders: Borders, tau_frames: float) -> None:
+    """``remove_border_offsets`` of ``estimates`` (..., s, 3) held at the samples ``at`` only (increasing
+    indices into ``borders.frames``), which must hold the first and last sample of each of their gaps:
+    the same numbers, without the (frames, markers, 3) arrays."""
+    b = borders
+    width = int(b.markers.max()) + 1 if len(b.markers) else 1
+    held = b.frames[at] * width + b.markers[at]  # increasing, as ``np.nonzero`` orders the samples
+
+    def held_index(frames: np.ndarray) -> np.ndarray:  # of each gap's sample in ``frames``; unused gaps: any
+        return np.minimum(np.searchsorted(held, frames * width + b.marker), max(len(held) - 1, 0))
+
+    if not len(held):
+        return
+    entry_offset = np.nan_to_num(estimates[..., held_index(b.first), :] - b.entry)  # (..., gaps, 3)
+    exit_offset = np.nan_to_num(estimates[..., held_index(b.last), :] - b.exit)
+    for start in range(0, len(at), SAMPLES_AT_ONCE):
+        part = slice(start, start + SAMPLES_AT_ONCE)
+        samples = at[part]
+        from_entry = np.exp(-b.since_start[samples] / tau_frames)[:, None]
+        from_exit = np.exp(-b.until_stop[samples] / tau_frames)[:, None]
+        g = b.gap[samples]
+        change = entry_offset[..., g, :] * from_entry + exit_offset[..., g, :] * from_exit
+        estimates[..., part, :] -= change

@@ -13,7 +13,15 @@ from sklearn.utils.validation import check_is_fitted
 from mocap_core.adaptive.calibration import fit_error_model
 from mocap_core.adaptive.ensemble import Samples, distance_bins
 from mocap_core.adaptive.members import MEMBER_NAMES, Member, PassContext, fit_gaussian, members_named
-from mocap_core.adaptive.passes import InlineExecutor, PassResult, PendingPass, combine_split, executor_for
+from mocap_core.adaptive.passes import (
+    InlineExecutor,
+    PassResult,
+    PendingPass,
+    combine_split,
+    executor_for,
+    held_estimate,
+    held_samples,
+)
 from mocap_core.adaptive.probes import gap_factors
 from mocap_core.adaptive.validation import ValidationPlan, validation_plan
 from mocap_core.fillers.body_space import BodyPoseFiller
@@ -222,11 +230,14 @@ class AdaptiveFiller(BodyPoseFiller):
             real = self._start_pass(members, take, spread, pool, checked.model, early=real_early)
             n_gaps = int(plan.real_gaps.max()) + 1
             seen_model, factors = self._validation_error_model(plan.check, plan.hidden, checked, plan.probed, n_gaps)
+            del checked  # its take and estimates: no longer needed
             unseen_model = seen_model
             if never_seen is not None:
                 unseen = self._validation_error_model(plan.check, plan.proxies, never_seen, robust=False)[0]
                 unseen_model = unseen or seen_model
+            del never_seen
             result = real.result(self.error_guides)
+            del real
             return self._final_combination(take, result, plan, seen_model, unseen_model, factors, pool)
 
     def _unvalidated(self, take: Take, members, spread) -> tuple[np.ndarray, np.ndarray]:
@@ -237,24 +248,29 @@ class AdaptiveFiller(BodyPoseFiller):
         for member, estimate in zip(members, result.estimates, strict=True):
             if member.overrides_gaussian:
                 world = np.where(np.isnan(estimate), world, estimate)
-        return world, result.std
+        return result.dense(world), result.std
 
-    def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None) -> dict:
-        """Start on ``pool`` the members that need no Gaussian."""
+    def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None, held=None) -> dict:
+        """Start on ``pool`` the members that need no Gaussian, each kept at the ``held`` samples
+        (``passes.held_samples``, found here if None)."""
         context = PassContext(take, spread, wanted)
-        return {m.name: pool.submit(m.estimate, self, context) for m in members if not m.needs_gaussian}
+        held = held_samples(take.observed, wanted) if held is None else held
+        return {m.name: pool.submit(held_estimate, m, self, context, *held) for m in members if not m.needs_gaussian}
 
     def _start_pass(self, members, take: Take, spread, pool: Executor, start=None, early=None, wanted=None):
         """Start every member on ``take``: ``early`` (``_start_early``, started here if None), the
         Gaussian (EM from ``start``) here, then the members that need it (``inline`` ones here)."""
-        started = dict(self._start_early(members, take, spread, pool, wanted) if early is None else early)
+        held = held_samples(take.observed, wanted)
+        started = dict(self._start_early(members, take, spread, pool, wanted, held) if early is None else early)
         gaussian = fit_gaussian(self, take, start)
         context = PassContext(take, spread, wanted, gaussian)
         later = [m for m in members if m.needs_gaussian]
         for member in sorted(later, key=lambda m: m.inline):  # the helper's work first
-            started[member.name] = (InlineExecutor() if member.inline else pool).submit(member.estimate, self, context)
+            on = InlineExecutor() if member.inline else pool
+            started[member.name] = on.submit(held_estimate, member, self, context, *held)
         offset = self.border_offset_s * take.frame_rate if self.border_offset_s > 0 else None
-        return PendingPass(take, gaussian, {m.name: started[m.name] for m in members}, offset)
+        futures = {m.name: started[m.name] for m in members}
+        return PendingPass(take, gaussian.model, gaussian.std, futures, held, offset)
 
     def _start_never_seen_pass(self, members, take: Take, plan: ValidationPlan, spread, pool) -> PendingPass | None:
         """The pass for markers the take never shows: their nearest seen markers hidden for the whole
@@ -285,7 +301,7 @@ class AdaptiveFiller(BodyPoseFiller):
     def _final_combination(self, take: Take, real: PassResult, plan: ValidationPlan, seen, unseen_model, factors, pool):
         """The real pass's members combined by the error models: ``seen`` for the markers the
         take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
-        world, std = real.estimates[0].copy(), real.std.copy()
+        world, std = real.dense(real.estimates[0]), real.std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         unseen = ~take.observed.any(axis=0)
         for model, part in ((seen, ~unseen), (unseen_model, unseen)):

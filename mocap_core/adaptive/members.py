@@ -56,21 +56,31 @@ def fit_gaussian(filler: AdaptiveFiller, take: Take, start=None) -> GaussianEsti
     coordinates, its std from the model, and the model."""
     body, frames, enough = filler._body_poses(take)
     n, m = take.n_frames, take.n_markers
-    estimate = np.full_like(body, np.nan)
-    variance = np.full_like(body, np.nan)
     rows = np.flatnonzero(enough)
     model = None
-    if len(rows):
-        completed, var, model = _take_gaussian(filler, body[rows], start)
-        share = filler.border_max_missing_share if filler.border_correction else None
-        completed, scale = correct_borders(body[rows], completed, model, take.observed[rows], share)
-        estimate[rows], variance[rows] = completed, var * scale
+    if len(rows) == n:  # every frame: no copies of the (frames, coordinates) arrays (a long take's peak)
+        estimate, variance, model = _gaussian_rows(filler, body, take.observed, start)
+    else:
+        estimate, variance = np.full_like(body, np.nan), np.full_like(body, np.nan)
+        if len(rows):
+            estimate[rows], variance[rows], model = _gaussian_rows(filler, body[rows], take.observed[rows], start)
+    del body
     world = to_world(estimate.reshape(n, m, 3), frames)
-    world = np.where(take.observed[..., None], np.nan, world)
+    del estimate
+    world[take.observed] = np.nan
     std = filler.std_inflation * np.sqrt(variance.reshape(n, m, 3).mean(axis=2))
     if filler.border_correction:
         std = std * np.sqrt(bridge_factor(take.observed, filler.residual_time_s * take.frame_rate))
     return GaussianEstimate(world, std, model)
+
+
+def _gaussian_rows(filler: AdaptiveFiller, body: np.ndarray, observed: np.ndarray, start=None):
+    """The take's Gaussian on the frames ``body`` (with their ``observed``): its estimate with
+    the border continuity, variance, and model."""
+    completed, var, model = _take_gaussian(filler, body, start)
+    share = filler.border_max_missing_share if filler.border_correction else None
+    completed, scale = correct_borders(body, completed, model, observed, share)
+    return completed, var * scale, model
 
 
 def _take_gaussian(filler: AdaptiveFiller, body: np.ndarray, start=None) -> tuple[np.ndarray, np.ndarray, object]:

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mocap_core.adaptive.border_offsets import gap_borders, remove_border_offsets
+from mocap_core.adaptive.border_offsets import gap_borders, remove_border_offsets_at
 from mocap_core.adaptive.ensemble import ErrorModel, Samples
-from mocap_core.adaptive.members import GaussianEstimate
+from mocap_core.adaptive.members import Member, PassContext
+from mocap_core.kernels.gaps import gap_ids
 from mocap_core.take import Take
 
 
@@ -53,52 +54,98 @@ def executor_for(n_threads: int) -> Iterator[Executor]:
     pool.shutdown(wait=True)
 
 
+def held_samples(observed: np.ndarray, wanted: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, markers) of the samples a pass keeps its members' estimates at, in ``np.nonzero``
+    order: every missing sample, or with ``wanted``, those and the first and last sample of
+    their gaps (the border offsets read them)."""
+    missing = ~observed
+    if wanted is None:
+        return np.nonzero(missing)
+    keep = wanted & missing
+    gaps = gap_ids(missing)
+    wanted_gap = np.zeros(int(gaps.max()) + 2, dtype=bool)  # the last entry: outside any gap (-1)
+    wanted_gap[gaps[keep]] = True
+    edge = np.ones((1, observed.shape[1]), dtype=bool)
+    borders = missing & (np.vstack([edge, observed[:-1]]) | np.vstack([observed[1:], edge]))
+    return np.nonzero(keep | (borders & wanted_gap[gaps]))
+
+
+def held_estimate(member: Member, filler, context: PassContext, frames: np.ndarray, markers: np.ndarray):
+    """``member.estimate`` at the samples (``frames``, ``markers``) only: (s, 3) and (s,) or None."""
+    estimate, guide = member.estimate(filler, context)
+    return estimate[frames, markers], None if guide is None else guide[frames, markers]
+
+
 @dataclass(frozen=True)
 class PassResult:
-    """Every member's estimates of one pass, stacked in member order."""
+    """Every member's estimates of one pass at the samples it holds (``held_samples``), stacked in member order."""
 
     names: tuple[str, ...]  # the members, in the order of the rows below
-    estimates: np.ndarray  # (K, frames, markers, 3) NaN where observed or where a member has none
-    guides: np.ndarray  # (K, frames, markers) per-sample guides (NaN = none)
+    frames: np.ndarray  # (s,) the samples held, in ``np.nonzero`` order
+    markers: np.ndarray  # (s,)
+    estimates: np.ndarray  # (K, s, 3) NaN where a member has none
+    guides: np.ndarray  # (K, s) per-sample guides (NaN = none)
     std: np.ndarray  # (frames, markers) the Gaussian's model std
     model: object  # the Gaussian's fitted pose model
 
+    def index(self, t: np.ndarray, i: np.ndarray) -> np.ndarray:
+        """The rows of the samples (frames ``t``, markers ``i``), which the pass must hold."""
+        width = self.std.shape[1]
+        held = self.frames * width + self.markers
+        at = np.minimum(np.searchsorted(held, t * width + i), max(len(held) - 1, 0))
+        if len(t) and not (len(held) and np.array_equal(held[at], t * width + i)):
+            raise ValueError("PassResult: asked for samples that the pass does not hold")
+        return at
+
+    def at(self, t: np.ndarray, i: np.ndarray) -> np.ndarray:
+        """(K, s, 3) the members' estimates at the samples (frames ``t``, markers ``i``)."""
+        return self.estimates[:, self.index(t, i)]
+
     def samples(self, t: np.ndarray, i: np.ndarray, bins: np.ndarray, scale=None, gaps=None) -> Samples:
         """The estimates at the samples (frames ``t``, markers ``i``) with their ``bins`` (frames, markers)."""
-        return Samples(self.estimates[:, t, i], bins[t, i], i, self.guides[:, t, i], scale, gaps)
+        rows = self.index(t, i)
+        return Samples(self.estimates[:, rows], bins[t, i], i, self.guides[:, rows], scale, gaps)
+
+    def dense(self, estimates: np.ndarray) -> np.ndarray:
+        """(frames, markers, 3) ``estimates`` (s, 3) at the held samples, NaN elsewhere."""
+        out = np.full((*self.std.shape, 3), np.nan)
+        out[self.frames, self.markers] = estimates
+        return out
 
 
 @dataclass
 class PendingPass:
-    """A started pass: the Gaussian's estimate now, every member's (estimate, guide or None)
-    as a future, by member name in the filler's member order."""
+    """A started pass: the Gaussian's model and std, every member's (estimate, guide or None) at the
+    samples held (``held_samples``) as a future, by member name in the filler's member order."""
 
     take: Take
-    gaussian: GaussianEstimate
+    model: object  # the Gaussian's fitted pose model
+    std: np.ndarray  # (frames, markers) the Gaussian's model std
     members: dict[str, Future]
+    held: tuple[np.ndarray, np.ndarray]  # (frames, markers) of the samples held
     offset_frames: float | None = None  # each member's border offsets decay over this many frames
 
-    @property
-    def model(self) -> object:
-        return self.gaussian.model
-
     def result(self, guides: bool = True) -> PassResult:
-        """The members' estimates of the missing samples (with ``offset_frames``,
+        """The members' estimates at the samples held (with ``offset_frames``,
         ``adaptive.border_offsets`` applied) and guides (all NaN without ``guides``)."""
-        observed = self.take.observed
+        frames, markers = self.held
         out, guide = [], []
         for future in self.members.values():
             estimate, member_guide = future.result()
-            out.append(np.where(observed[..., None], np.nan, estimate))
+            out.append(estimate)
             guide.append(member_guide)
-        estimates = np.stack(out)
+        estimates = np.stack(out) if out else np.zeros((0, len(frames), 3))
+        del out
         if self.offset_frames is not None:  # before the error model sees them, in both passes
-            remove_border_offsets(estimates, gap_borders(self.take.positions, observed), self.offset_frames)
+            borders = gap_borders(self.take.positions, self.take.observed)
+            width = self.take.n_markers
+            at = np.searchsorted(borders.frames * width + borders.markers, frames * width + markers)
+            remove_border_offsets_at(estimates, at, borders, self.offset_frames)
         if not guides:
-            stacked = np.full((len(out), *observed.shape), np.nan)
+            stacked = np.full((len(guide), len(frames)), np.nan)
         else:
-            stacked = np.stack([np.full(observed.shape, np.nan) if g is None else g for g in guide])
-        return PassResult(tuple(self.members), estimates, stacked, self.gaussian.std, self.gaussian.model)
+            stacked = np.stack([np.full(len(frames), np.nan) if g is None else g for g in guide])
+        return PassResult(tuple(self.members), frames, markers, estimates, stacked, self.std, self.model)
 
 
 def combine_split(pool: Executor, error_model: ErrorModel, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
