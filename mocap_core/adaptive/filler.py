@@ -32,6 +32,10 @@ from mocap_core.kernels.rigid import distance_spread
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
 
+# Longer takes run their passes on one thread: overlapped, a pass's largest steps (the Gaussian's
+# EM, take PCA) run at once and the peak grows past 1.5 GB at 100,000 frames (1.3 GB on one thread)
+OVERLAP_MAX_FRAMES = 60_000
+
 
 class AdaptiveFiller(BodyPoseFiller):
     """The subject-adaptive filler: named members estimate every missing sample, combined by
@@ -114,7 +118,8 @@ class AdaptiveFiller(BodyPoseFiller):
     min_observed_markers : int, default 4
         Frames with fewer observed markers are left missing.
     n_threads : int, default 2
-        Threads of one fill (the passes overlap on helpers; the fills are identical for any count).
+        Threads of one fill (the passes overlap on helpers; the fills are identical for any count);
+        takes of more than ``OVERLAP_MAX_FRAMES`` (60,000) frames run on one, to bound the memory.
     """
 
     method = "adaptive"
@@ -223,7 +228,7 @@ class AdaptiveFiller(BodyPoseFiller):
         # measure every member there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
         plan = validation_plan(take, self)
-        with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
+        with executor_for(self._threads_for(take)) as pool:  # the passes overlap on helper threads
             real_early = self._start_early(members, take, spread, pool)  # first: the helpers are free till then
             checked = self._start_pass(members, plan.check.with_missing(plan.hidden), spread, pool, wanted=plan.hidden)
             never_seen = self._start_never_seen_pass(members, take, plan, spread, pool)
@@ -242,13 +247,17 @@ class AdaptiveFiller(BodyPoseFiller):
 
     def _unvalidated(self, take: Take, members, spread) -> tuple[np.ndarray, np.ndarray]:
         """Without self-validation: the Gaussian, overridden where a member so marked has an estimate."""
-        with executor_for(self.n_threads) as pool:
+        with executor_for(self._threads_for(take)) as pool:
             result = self._start_pass(members, take, spread, pool).result(self.error_guides)
         world = result.estimates[0]
         for member, estimate in zip(members, result.estimates, strict=True):
             if member.overrides_gaussian:
                 world = np.where(np.isnan(estimate), world, estimate)
         return result.dense(world), result.std
+
+    def _threads_for(self, take: Take) -> int:
+        """``n_threads``, or 1 for a take longer than ``OVERLAP_MAX_FRAMES``."""
+        return self.n_threads if take.n_frames <= OVERLAP_MAX_FRAMES else min(self.n_threads, 1)
 
     def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None, held=None) -> dict:
         """Start on ``pool`` the members that need no Gaussian, each kept at the ``held`` samples
@@ -288,10 +297,14 @@ class AdaptiveFiller(BodyPoseFiller):
         t, i = np.nonzero(hidden)
         bins = distance_bins(checked.take.observed, take.frame_rate)
         samples = result.samples(t, i, bins, gaps=gap_ids(hidden)[t, i])
-        errors = Samples(samples.estimates - take.positions[t, i], samples.bins, i, samples.guide, gaps=samples.gaps)
+        names = result.names
+        del result  # a long take's peak: the pass's estimates beside their errors
+        errors = samples.estimates  # a copy already: made errors in place
+        errors -= take.positions[t, i]
+        errors = Samples(errors, samples.bins, i, samples.guide, gaps=samples.gaps)
         calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
         robust = self.robust_gap_weights and robust
-        options = self.calibration, calibrated, self.spread_guide, robust, result.names
+        options = self.calibration, calibrated, self.spread_guide, robust, names
         error_model = fit_error_model(errors, take.n_markers, self.validation_prior_gaps, *options)
         if probed is None or error_model is None:
             return error_model, None

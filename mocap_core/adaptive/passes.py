@@ -121,21 +121,24 @@ class PendingPass:
     take: Take
     model: object  # the Gaussian's fitted pose model
     std: np.ndarray  # (frames, markers) the Gaussian's model std
-    members: dict[str, Future]
+    members: dict[str, Future] | None  # None once collected (``result``)
     held: tuple[np.ndarray, np.ndarray]  # (frames, markers) of the samples held
     offset_frames: float | None = None  # each member's border offsets decay over this many frames
 
     def result(self, guides: bool = True) -> PassResult:
         """The members' estimates at the samples held (with ``offset_frames``,
-        ``adaptive.border_offsets`` applied) and guides (all NaN without ``guides``)."""
+        ``adaptive.border_offsets`` applied) and guides (all NaN without ``guides``). Collects
+        the pass once: the futures are let go, so that their estimates live in the stack only."""
+        if self.members is None:
+            raise RuntimeError("PendingPass.result: the pass was collected already")
+        names, futures, self.members = tuple(self.members), list(self.members.values()), None
         frames, markers = self.held
-        out, guide = [], []
-        for future in self.members.values():
-            estimate, member_guide = future.result()
-            out.append(estimate)
+        estimates = np.empty((len(futures), len(frames), 3))
+        guide = []
+        for k, future in enumerate(futures):
+            estimates[k], member_guide = future.result()
             guide.append(member_guide)
-        estimates = np.stack(out) if out else np.zeros((0, len(frames), 3))
-        del out
+        del futures
         if self.offset_frames is not None:  # before the error model sees them, in both passes
             borders = gap_borders(self.take.positions, self.take.observed)
             width = self.take.n_markers
@@ -145,7 +148,7 @@ class PendingPass:
             stacked = np.full((len(guide), len(frames)), np.nan)
         else:
             stacked = np.stack([np.full(len(frames), np.nan) if g is None else g for g in guide])
-        return PassResult(tuple(self.members), frames, markers, estimates, stacked, self.std, self.model)
+        return PassResult(names, frames, markers, estimates, stacked, self.std, self.model)
 
 
 def combine_split(pool: Executor, error_model: ErrorModel, samples: Samples) -> tuple[np.ndarray, np.ndarray]:
