@@ -81,3 +81,26 @@ def test_the_correction_in_chunks_equals_the_correction_at_once(sample_takes, mo
     monkeypatch.setattr(border_offsets, "SAMPLES_AT_ONCE", 97)
     np.testing.assert_array_equal(_corrected(estimates, gapped), whole)
     assert np.abs(whole - estimates)[..., 0][np.isfinite(whole[..., 0])].max() > 1.0  # it did correct
+
+
+def test_offsets_removed_at_the_held_samples_only_equal_the_dense_ones_there(sample_takes):
+    """A validation pass keeps its members' estimates at the wanted samples and their gaps' border
+    samples only (``passes.held_samples``): the border offsets taken off there are the dense ones."""
+    from mocap_core.adaptive.border_offsets import remove_border_offsets_at
+    from mocap_core.adaptive.passes import held_samples
+
+    take = sample_takes["85_02.c3d"]
+    gapped = take.with_missing(window_gaps(take.n_frames, take.n_markers, 10, 120, 0) & take.observed)
+    rng = np.random.default_rng(0)
+    estimate = np.where(gapped.observed[..., None], np.nan, take.positions + rng.normal(0, 20, (1, take.n_markers, 3)))
+    wanted = ~gapped.observed & (np.arange(take.n_frames) % 240 < 90)[:, None]  # parts of some gaps
+    t, i = held_samples(gapped.observed, wanted)
+    assert wanted[t, i].sum() == wanted.sum() and len(t) < (~gapped.observed).sum()
+    borders = gap_borders(gapped.positions, gapped.observed)
+    width = take.n_markers
+    at = np.searchsorted(borders.frames * width + borders.markers, t * width + i)
+    held = estimate[t, i][None].copy()
+    remove_border_offsets_at(held, at, borders, 30.0)
+    dense = _corrected(estimate, gapped)
+    np.testing.assert_array_equal(held[0], dense[t, i])
+    assert np.abs(held[0] - estimate[t, i]).max() > 1.0  # the offsets were taken off
