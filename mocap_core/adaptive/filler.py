@@ -13,7 +13,15 @@ from sklearn.utils.validation import check_is_fitted
 from mocap_core.adaptive.calibration import fit_error_model
 from mocap_core.adaptive.ensemble import Samples, distance_bins
 from mocap_core.adaptive.members import MEMBER_NAMES, Member, PassContext, fit_gaussian, members_named
-from mocap_core.adaptive.passes import InlineExecutor, PassResult, PendingPass, combine_split, executor_for
+from mocap_core.adaptive.passes import (
+    InlineExecutor,
+    PassResult,
+    PendingPass,
+    combine_split,
+    executor_for,
+    held_estimate,
+    held_samples,
+)
 from mocap_core.adaptive.probes import gap_factors
 from mocap_core.adaptive.validation import ValidationPlan, validation_plan
 from mocap_core.fillers.body_space import BodyPoseFiller
@@ -23,6 +31,10 @@ from mocap_core.kernels.gaps import gap_ids
 from mocap_core.kernels.rigid import distance_spread
 from mocap_core.result import FillResult, merge_estimate
 from mocap_core.take import Take
+
+# Longer takes run their passes on one thread: overlapped, a pass's largest steps (the Gaussian's
+# EM, take PCA) run at once and the peak grows past 1.5 GB at 100,000 frames (1.3 GB on one thread)
+OVERLAP_MAX_FRAMES = 60_000
 
 
 class AdaptiveFiller(BodyPoseFiller):
@@ -106,7 +118,8 @@ class AdaptiveFiller(BodyPoseFiller):
     min_observed_markers : int, default 4
         Frames with fewer observed markers are left missing.
     n_threads : int, default 2
-        Threads of one fill (the passes overlap on helpers; the fills are identical for any count).
+        Threads of one fill (the passes overlap on helpers; the fills are identical for any count);
+        takes of more than ``OVERLAP_MAX_FRAMES`` (60,000) frames run on one, to bound the memory.
     """
 
     method = "adaptive"
@@ -215,46 +228,58 @@ class AdaptiveFiller(BodyPoseFiller):
         # measure every member there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
         plan = validation_plan(take, self)
-        with executor_for(self.n_threads) as pool:  # the passes overlap on helper threads
+        with executor_for(self._threads_for(take)) as pool:  # the passes overlap on helper threads
             real_early = self._start_early(members, take, spread, pool)  # first: the helpers are free till then
             checked = self._start_pass(members, plan.check.with_missing(plan.hidden), spread, pool, wanted=plan.hidden)
             never_seen = self._start_never_seen_pass(members, take, plan, spread, pool)
             real = self._start_pass(members, take, spread, pool, checked.model, early=real_early)
             n_gaps = int(plan.real_gaps.max()) + 1
             seen_model, factors = self._validation_error_model(plan.check, plan.hidden, checked, plan.probed, n_gaps)
+            del checked  # its take and estimates: no longer needed
             unseen_model = seen_model
             if never_seen is not None:
                 unseen = self._validation_error_model(plan.check, plan.proxies, never_seen, robust=False)[0]
                 unseen_model = unseen or seen_model
+            del never_seen
             result = real.result(self.error_guides)
+            del real
             return self._final_combination(take, result, plan, seen_model, unseen_model, factors, pool)
 
     def _unvalidated(self, take: Take, members, spread) -> tuple[np.ndarray, np.ndarray]:
         """Without self-validation: the Gaussian, overridden where a member so marked has an estimate."""
-        with executor_for(self.n_threads) as pool:
+        with executor_for(self._threads_for(take)) as pool:
             result = self._start_pass(members, take, spread, pool).result(self.error_guides)
         world = result.estimates[0]
         for member, estimate in zip(members, result.estimates, strict=True):
             if member.overrides_gaussian:
                 world = np.where(np.isnan(estimate), world, estimate)
-        return world, result.std
+        return result.dense(world), result.std
 
-    def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None) -> dict:
-        """Start on ``pool`` the members that need no Gaussian."""
+    def _threads_for(self, take: Take) -> int:
+        """``n_threads``, or 1 for a take longer than ``OVERLAP_MAX_FRAMES``."""
+        return self.n_threads if take.n_frames <= OVERLAP_MAX_FRAMES else min(self.n_threads, 1)
+
+    def _start_early(self, members, take: Take, spread, pool: Executor, wanted=None, held=None) -> dict:
+        """Start on ``pool`` the members that need no Gaussian, each kept at the ``held`` samples
+        (``passes.held_samples``, found here if None)."""
         context = PassContext(take, spread, wanted)
-        return {m.name: pool.submit(m.estimate, self, context) for m in members if not m.needs_gaussian}
+        held = held_samples(take.observed, wanted) if held is None else held
+        return {m.name: pool.submit(held_estimate, m, self, context, *held) for m in members if not m.needs_gaussian}
 
     def _start_pass(self, members, take: Take, spread, pool: Executor, start=None, early=None, wanted=None):
         """Start every member on ``take``: ``early`` (``_start_early``, started here if None), the
         Gaussian (EM from ``start``) here, then the members that need it (``inline`` ones here)."""
-        started = dict(self._start_early(members, take, spread, pool, wanted) if early is None else early)
+        held = held_samples(take.observed, wanted)
+        started = dict(self._start_early(members, take, spread, pool, wanted, held) if early is None else early)
         gaussian = fit_gaussian(self, take, start)
         context = PassContext(take, spread, wanted, gaussian)
         later = [m for m in members if m.needs_gaussian]
         for member in sorted(later, key=lambda m: m.inline):  # the helper's work first
-            started[member.name] = (InlineExecutor() if member.inline else pool).submit(member.estimate, self, context)
+            on = InlineExecutor() if member.inline else pool
+            started[member.name] = on.submit(held_estimate, member, self, context, *held)
         offset = self.border_offset_s * take.frame_rate if self.border_offset_s > 0 else None
-        return PendingPass(take, gaussian, {m.name: started[m.name] for m in members}, offset)
+        futures = {m.name: started[m.name] for m in members}
+        return PendingPass(take, gaussian.model, gaussian.std, futures, held, offset)
 
     def _start_never_seen_pass(self, members, take: Take, plan: ValidationPlan, spread, pool) -> PendingPass | None:
         """The pass for markers the take never shows: their nearest seen markers hidden for the whole
@@ -272,10 +297,14 @@ class AdaptiveFiller(BodyPoseFiller):
         t, i = np.nonzero(hidden)
         bins = distance_bins(checked.take.observed, take.frame_rate)
         samples = result.samples(t, i, bins, gaps=gap_ids(hidden)[t, i])
-        errors = Samples(samples.estimates - take.positions[t, i], samples.bins, i, samples.guide, gaps=samples.gaps)
+        names = result.names
+        del result  # a long take's peak: the pass's estimates beside their errors
+        errors = samples.estimates  # a copy already: made errors in place
+        errors -= take.positions[t, i]
+        errors = Samples(errors, samples.bins, i, samples.guide, gaps=samples.gaps)
         calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
         robust = self.robust_gap_weights and robust
-        options = self.calibration, calibrated, self.spread_guide, robust, result.names
+        options = self.calibration, calibrated, self.spread_guide, robust, names
         error_model = fit_error_model(errors, take.n_markers, self.validation_prior_gaps, *options)
         if probed is None or error_model is None:
             return error_model, None
@@ -285,7 +314,7 @@ class AdaptiveFiller(BodyPoseFiller):
     def _final_combination(self, take: Take, real: PassResult, plan: ValidationPlan, seen, unseen_model, factors, pool):
         """The real pass's members combined by the error models: ``seen`` for the markers the
         take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
-        world, std = real.estimates[0].copy(), real.std.copy()
+        world, std = real.dense(real.estimates[0]), real.std.copy()
         bins = distance_bins(take.observed, take.frame_rate)
         unseen = ~take.observed.any(axis=0)
         for model, part in ((seen, ~unseen), (unseen_model, unseen)):
