@@ -24,8 +24,8 @@ LEFT_MISSING_REASONS = {
 
 def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNCERTAIN_STD_MM) -> dict:
     """Gaps of the original take with, for each, the samples filled and left and the
-    estimated standard deviation of the filled ones (when the method gives one); filled
-    samples above ``uncertain_std_mm`` are counted as uncertain."""
+    estimated standard deviation and 95 % radius of the filled ones (when the method gives
+    them); filled samples above ``uncertain_std_mm`` are counted as uncertain."""
     gaps = []
     observed = original.observed  # a property computed from the positions: once, not per gap
     std = result.std_mm
@@ -48,6 +48,8 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
                     entry["std_mm_mean"] = round(float(known.mean()), 2)
                     entry["std_mm_max"] = round(float(known.max()), 2)
                 entry["uncertain"] = int((known > uncertain_std_mm).sum())
+            if result.r95_mm is not None and filled.any():
+                entry.update(_mean_and_largest("r95_mm", result.r95_mm[start:stop, column][filled]))
             if entry["left_missing"]:
                 entry["reason"] = _reason(original, observed, result, column, start, stop)
             gaps.append(entry)
@@ -66,8 +68,17 @@ def gap_report(original: Take, result: FillResult, uncertain_std_mm: float = UNC
         "uncertain_std_mm": uncertain_std_mm,
         "samples_uncertain": _count_above(result.std_mm, result.filled, uncertain_std_mm),
         "std_mm_max": _largest(result.std_mm, result.filled),
+        "r95_mm_max": _largest(result.r95_mm, result.filled),
         "gap_list": gaps,
     }
+
+
+def _mean_and_largest(name: str, values: np.ndarray) -> dict:
+    """``{name}_mean`` and ``{name}_max`` of the finite ``values`` (empty without any)."""
+    known = values[np.isfinite(values)]
+    if not known.size:
+        return {}
+    return {f"{name}_mean": round(float(known.mean()), 2), f"{name}_max": round(float(known.max()), 2)}
 
 
 def _count_above(std: np.ndarray | None, filled: np.ndarray, limit: float) -> int | None:
@@ -78,7 +89,7 @@ def _count_above(std: np.ndarray | None, filled: np.ndarray, limit: float) -> in
 
 
 def _largest(std: np.ndarray | None, filled: np.ndarray) -> float | None:
-    """The largest estimated standard deviation of a filled sample (None without one)."""
+    """The largest estimated standard deviation (or radius) of a filled sample (None without one)."""
     if std is None:
         return None
     values = std[filled]

@@ -16,6 +16,7 @@ class FillResult:
     unfilled: np.ndarray  # (frames, markers) True where a sample is still missing
     method: str
     std_mm: np.ndarray | None = None  # (frames, markers) estimated standard deviation of filled samples
+    r95_mm: np.ndarray | None = None  # (frames, markers) radius holding the true position 95 % of the time
 
     @property
     def n_filled(self) -> int:

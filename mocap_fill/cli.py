@@ -68,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="adaptive: leave samples whose estimated standard deviation exceeds this missing",
     )
     fill.add_argument(
+        "--max-r95-mm",
+        type=float,
+        default=None,
+        help="adaptive: leave samples whose 95 %% radius (r95_mm) exceeds this missing",
+    )
+    fill.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="a fill-time setting of the method"
     )
     fill.add_argument(

@@ -43,16 +43,19 @@ def training_params(items: list[str], seed: int | None) -> dict:
     return params
 
 
-def fill_settings(method: str, items: list[str], max_std_mm: float | None) -> dict:
-    """``--set`` and ``--max-std-mm`` of ``fill``, checked against the method's fill-time settings."""
+def fill_settings(method: str, items: list[str], max_std_mm: float | None, max_r95_mm: float | None = None) -> dict:
+    """``--set``, ``--max-std-mm`` and ``--max-r95-mm`` of ``fill``, checked against the method's
+    fill-time settings."""
     given: dict[str, object] = dict(parse_assignments(items, "--set"))
-    if max_std_mm is not None:
-        given["max_std_mm"] = max_std_mm
+    limits = {"max_std_mm": max_std_mm, "max_r95_mm": max_r95_mm}
+    given.update({key: value for key, value in limits.items() if value is not None})
     try:
         return check_settings(method, given)
     except ValueError as exc:
-        if max_std_mm is not None and "max_std_mm" in str(exc).split(";")[0]:
-            raise ValueError(f"--max-std-mm: method {method} gives no uncertainty; use adaptive") from None
+        for key, value in limits.items():
+            if value is not None and key in str(exc).split(";")[0]:
+                option = "--" + key.replace("_", "-")
+                raise ValueError(f"{option}: method {method} gives no uncertainty; use adaptive") from None
         raise
 
 
@@ -82,7 +85,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_fill(args: argparse.Namespace) -> int:
     pairs = inputs_with_outputs(args.inputs)
-    settings = fill_settings(args.method, args.set, args.max_std_mm)
+    settings = fill_settings(args.method, args.set, args.max_std_mm, args.max_r95_mm)
     out_dir = _output_folder(Path(args.out), [path for path, _ in pairs])
     methods, marker_set = build_methods([args.method], args.model, {args.method: settings})
     filler = methods[args.method]

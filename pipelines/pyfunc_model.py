@@ -58,13 +58,15 @@ def filled_frame(frames: np.ndarray, result) -> pd.DataFrame:
     out["filled"] = result.filled.ravel()
     std = result.std_mm.ravel() if result.std_mm is not None else np.full(len(out), np.nan)
     out["std_mm"] = _nullable(std)
+    r95 = result.r95_mm.ravel() if result.r95_mm is not None else np.full(len(out), np.nan)
+    out["r95_mm"] = _nullable(r95)
     return out
 
 
 class MocapFillModel(mlflow.pyfunc.PythonModel):
     """pyfunc face of a mocap-fill model: predict takes one take as a DataFrame in the long
     format of mocap_core.io.parquet (frame, marker, x, y, z; NaN where missing; optional
-    time_s) and returns it filled, with ``filled`` and ``std_mm`` columns. ``params``:
+    time_s) and returns it filled, with ``filled``, ``std_mm`` and ``r95_mm`` columns. ``params``:
     ``frame_rate`` and any fill-time setting of the adaptive filler."""
 
     def load_context(self, context) -> None:

@@ -8,6 +8,8 @@ deviation is the one measured on this take's validation gaps.
    the two), ``in-sample``, ``cross-fitted`` or ``shares`` (the default: ``geometric`` times
    ``share_scale``'s factor, chosen so that the normalised validation errors' shares within
    one and two std come closest to 68 and 95 %).
+   The 95 % radius is calibrated apart from these errors (``adaptive.radius``), in the model's
+   ``radius``.
 2. Spread guide (``fit_spread``): errors come in whole gaps that are off, and there the
    estimators disagree more than their error model expects. Per gap, the ratio of the
    estimators' observed spread around the combination to the expected one enters the
@@ -22,6 +24,7 @@ import dataclasses
 import numpy as np
 
 from mocap_core.adaptive.ensemble import N_BINS, ErrorModel, Samples, error_statistics, fill_empty_bins
+from mocap_core.adaptive.radius import radius_factors, radius_scores
 from mocap_core.tuned import SHARE_SCALES, SHARE_TARGETS, SHARE_TOLERANCES
 
 CALIBRATIONS = ("geometric", "in-sample", "cross-fitted", "shares")
@@ -66,17 +69,36 @@ def fit_error_model(
         exponent, centre = fit_spread(halves, errors)
         model = dataclasses.replace(model, spread_exponent=exponent, spread_centre=centre)
     c = np.ones(errors.estimates.shape[1], dtype=bool) if calibrated is None else calibrated
-    in_sample = _normalised_errors(model, errors.rows(c))
+    rows = errors.rows(c)
+    combined = model.combine(rows)  # errors combine linearly
+    in_sample = _normalised(*combined, rows.bins)
     factor = _calibration(*_square_sums(*in_sample))
     parts = [(in_sample, factor)]  # normalised errors and the factor that scales them
-    if halves and calibration != "in-sample":
-        crossed, cross_fitted = _cross_fitted_calibration(model, halves, c, errors)
-        parts += [(errors_of_half, crossed) for errors_of_half in cross_fitted]
-        factor = crossed if calibration == "cross-fitted" else np.sqrt(factor * crossed)
+    crossed_errors = []
+    if halves:
+        crossed, cross_fitted, crossed_errors = _cross_fitted_calibration(model, halves, c, errors)
+        if calibration != "in-sample":
+            parts += [(errors_of_half, crossed) for errors_of_half in cross_fitted]
+            factor = crossed if calibration == "cross-fitted" else np.sqrt(factor * crossed)
     if calibration == "shares":
         scaled = [z / np.sqrt(f[b])[:, None] for (z, b), f in parts]  # each a mean square of 1
         factor = factor * share_scale(np.concatenate(scaled)) ** 2
-    return dataclasses.replace(model, calibration=factor)
+    radius = _radius(combined, rows, factor, crossed_errors, [test[c] for _, test in halves])
+    return dataclasses.replace(model, calibration=factor, radius=radius)
+
+
+def _radius(combined, rows: Samples, factor: np.ndarray, crossed_errors: list, crossed_rows: list) -> np.ndarray:
+    """(bins,) the 95 % radius factors (``adaptive.radius``) of the std calibrated by ``factor``:
+    the cross-fitted 3-D errors (``crossed_errors``, of the calibrated ``rows`` ``crossed_rows``)
+    where there are halves, else the in-sample ones (``combined``), over the std the fill reports."""
+    error, variance = combined
+    variance = variance * factor[rows.bins]
+    if not crossed_errors:
+        return radius_factors(radius_scores(error, variance), rows.bins, rows.gaps)
+    scores = np.full(len(rows.bins), np.nan)
+    for half_error, index in zip(crossed_errors, crossed_rows, strict=True):
+        scores[index] = radius_scores(half_error, variance[index])
+    return radius_factors(scores, rows.bins, rows.gaps)
 
 
 def share_scale(normalised: np.ndarray) -> float:
@@ -122,12 +144,11 @@ def fit_spread(halves, errors: Samples) -> tuple[float, float]:
     return float(np.clip(slope, 0.0, 1.0)), float(np.exp(x.mean()))
 
 
-def _normalised_errors(model: ErrorModel, errors: Samples) -> tuple[np.ndarray, np.ndarray]:
-    """(n, 3) errors of ``model``'s combination at the samples ``errors`` over its std, and (n,)
-    their bins (samples without a combination left out)."""
-    combined, variance = model.combine(errors)  # errors combine linearly
+def _normalised(combined: np.ndarray, variance: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) the combination's errors ``combined`` over its std, and (n,) their ``bins``
+    (samples without a combination left out)."""
     ok = ~np.isnan(variance)
-    return combined[ok] / np.sqrt(variance[ok])[:, None], errors.bins[ok]
+    return combined[ok] / np.sqrt(variance[ok])[:, None], bins[ok]
 
 
 def _square_sums(normalised: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -143,16 +164,19 @@ def _calibration(sums: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.maximum(fill_empty_bins(sums / np.maximum(counts, 1), counts), 1e-3)
 
 
-def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, errors: Samples) -> tuple[np.ndarray, list]:
+def _cross_fitted_calibration(full: ErrorModel, halves, calibrated, errors: Samples) -> tuple[np.ndarray, list, list]:
     """Calibration measured out of sample: the error model of every other validation gap
     normalises the errors of the rest, and the other way round (fitted in sample, the weights
     and marker factors explain their own errors and the std comes out too small). Also each
-    half's normalised errors and bins."""
-    sums, counts, cross_fitted = np.zeros(N_BINS), np.zeros(N_BINS), []
+    half's normalised errors and bins, and its (n, 3) errors at all its calibrated samples."""
+    sums, counts, cross_fitted, raw = np.zeros(N_BINS), np.zeros(N_BINS), [], []
     for half, test in halves:
         half = dataclasses.replace(half, spread_exponent=full.spread_exponent, spread_centre=full.spread_centre)
-        cross_fitted.append(_normalised_errors(half, errors.rows(test & calibrated)))
+        rows = errors.rows(test & calibrated)
+        combined, variance = half.combine(rows)  # errors combine linearly
+        raw.append(combined)
+        cross_fitted.append(_normalised(combined, variance, rows.bins))
         part_sums, part_counts = _square_sums(*cross_fitted[-1])
         sums += part_sums
         counts += part_counts
-    return _calibration(sums, counts), cross_fitted
+    return _calibration(sums, counts), cross_fitted, raw

@@ -83,6 +83,7 @@ class ErrorModel:
     spread_centre: float = 1.0  # its geometric mean over the validation gaps
     robust_gaps: bool = False  # distrust, per gap, a member far from the others (see combine)
     members: tuple[str, ...] = ()  # the members' names, in the order of the rows above
+    radius: np.ndarray | None = None  # (bins,) 95 % radius over the std (adaptive.radius)
 
     def variances(self, bins: np.ndarray, markers: np.ndarray, guide: np.ndarray) -> np.ndarray:
         """(K, s) per-axis error variance of every estimator at samples (bin, marker)."""

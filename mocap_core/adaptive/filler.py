@@ -15,6 +15,7 @@ from mocap_core.adaptive.ensemble import Samples, distance_bins
 from mocap_core.adaptive.members import MEMBER_NAMES, Member, PassContext, fit_gaussian, members_named
 from mocap_core.adaptive.passes import InlineExecutor, PassResult, PendingPass, combine_split, executor_for
 from mocap_core.adaptive.probes import gap_factors
+from mocap_core.adaptive.radius import radius_mm
 from mocap_core.adaptive.validation import ValidationPlan, validation_plan
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
@@ -103,6 +104,9 @@ class AdaptiveFiller(BodyPoseFiller):
         into the gap (0: off).
     max_std_mm : float or None, default None
         Filled samples whose std exceeds this many mm are left missing; None: all kept.
+    max_r95_mm : float or None, default None
+        Filled samples whose 95 % radius (``adaptive.radius``) exceeds this many mm are left
+        missing; None: all kept.
     min_observed_markers : int, default 4
         Frames with fewer observed markers are left missing.
     n_threads : int, default 2
@@ -142,6 +146,7 @@ class AdaptiveFiller(BodyPoseFiller):
         validation_frames: int | None = None,
         border_offset_s: float = 0.25,
         max_std_mm: float | None = None,
+        max_r95_mm: float | None = None,
         min_observed_markers: int = 4,
         n_threads: int = 2,
     ):
@@ -174,6 +179,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.validation_frames = validation_frames
         self.border_offset_s = border_offset_s
         self.max_std_mm = max_std_mm
+        self.max_r95_mm = max_r95_mm
         self.min_observed_markers = min_observed_markers
         self.n_threads = n_threads
 
@@ -191,26 +197,31 @@ class AdaptiveFiller(BodyPoseFiller):
         check_is_fitted(self, "body_space_")
         # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
         with one_blas_thread():
-            world, std = self._combined(take)
+            world, std, factor = self._combined(take)
         world = spline_on_short_gaps(take, world, self.short_gap_s * take.frame_rate)
         result = merge_estimate(take, world, self.method)
         std = np.where(result.filled, std, np.nan)
-        if self.max_std_mm is not None:
-            world[result.filled & (std > self.max_std_mm)] = np.nan
+        r95 = radius_mm(std, factor)
+        too_wide = (std > self.max_std_mm) if self.max_std_mm is not None else np.zeros_like(result.filled)
+        if self.max_r95_mm is not None:
+            too_wide = too_wide | (r95 > self.max_r95_mm)
+        if too_wide.any():
+            world[result.filled & too_wide] = np.nan
             result = merge_estimate(take, world, self.method)
-            std = np.where(result.filled, std, np.nan)
-        return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
+            std, r95 = (np.where(result.filled, values, np.nan) for values in (std, r95))
+        return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std, r95_mm=r95)
 
     def active_members(self) -> tuple[Member, ...]:
         """The members switched on (``members``) that the model can feed, the Gaussian first."""
         return tuple(member for member in members_named(self.members) if member.available(self))
 
-    def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
-        """The combined estimate and std of every missing sample."""
+    def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The combined estimate, std and 95 % radius factor (``adaptive.radius``; NaN: the
+        Gaussian's) of every missing sample."""
         members = self.active_members()
         spread = distance_spread(take.positions) if any(m.uses_spread for m in members) else None
         if not (self.self_validation and len(members) > 1):
-            return self._unvalidated(take, members, spread)
+            return *self._unvalidated(take, members, spread), np.full(take.observed.shape, np.nan)
         # Self-validation: hide samples in gaps like the take's own (and probes of its gaps),
         # measure every member there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
@@ -286,6 +297,7 @@ class AdaptiveFiller(BodyPoseFiller):
         """The real pass's members combined by the error models: ``seen`` for the markers the
         take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
         world, std = real.estimates[0].copy(), real.std.copy()
+        factor = np.full(std.shape, np.nan)  # the 95 % radius over the std
         bins = distance_bins(take.observed, take.frame_rate)
         unseen = ~take.observed.any(axis=0)
         for model, part in ((seen, ~unseen), (unseen_model, unseen)):
@@ -294,7 +306,10 @@ class AdaptiveFiller(BodyPoseFiller):
             t, i = np.nonzero(~take.observed & part[None, :])
             gaps = plan.real_gaps[t, i]
             scale = None if factors is None else factors[:, gaps]
-            combined, variance = combine_split(pool, model, real.samples(t, i, bins, scale, gaps))
+            samples = real.samples(t, i, bins, scale, gaps)
+            combined, variance = combine_split(pool, model, samples)
             world[t, i] = combined
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
-        return world, std
+            if model.radius is not None:
+                factor[t, i] = np.where(np.isnan(variance), np.nan, model.radius[samples.bins])
+        return world, std, factor

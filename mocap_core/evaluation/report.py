@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mocap_core.evaluation.coverage import coverage_table
 from mocap_core.evaluation.scoring import matched_ratio
 from mocap_core.io.files import atomic_write
 
@@ -216,6 +217,11 @@ def write_report(directory: Path, results: dict, methods: list[str], ours: str) 
             "",
         ]
         md += _matched_table(sc, methods, ours)
+    coverage = coverage_table(sc, ours)
+    if coverage:
+        md += ["", f"## Coverage of {ours}'s uncertainty", ""]
+        md += ["Share of per-axis errors within one `std_mm` (target 68 %) and of 3-D errors within `r95_mm` "]
+        md += ["(target 95 %), pooled over seeds and takes.", "", *coverage]
     if results.get("stage_ms_per_frame"):
         md += [
             "",

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mocap_core.evaluation.coverage import add_coverage, coverage_cell
 from mocap_core.evaluation.parallel import map_in_processes
 from mocap_core.evaluation.protocol import single_gaps, window_gaps
 from mocap_core.take import Take
@@ -156,7 +157,7 @@ def evaluate(
                 acc[0].append(sum_sq)
                 acc[1].append(count)
         for name, counts in cell_calib.items():
-            acc = calib.setdefault(key, {}).setdefault(name, [0, 0, 0])
+            acc = calib.setdefault(key, {}).setdefault(name, [0] * len(counts))
             for i, value in enumerate(counts):
                 acc[i] += value
         results["frames_filled"] += frames
@@ -167,7 +168,8 @@ def evaluate(
             cells[name]["on_common"] = {
                 other: {"sum_sq_per_seed": sums, "count_per_seed": counts} for other, (sums, counts) in others.items()
             }
-        for name, (within1, within2, count) in calib.get(key, {}).items():
+        for name, counts in calib.get(key, {}).items():
+            within1, within2, count = counts[:3]
             if count == 0:
                 continue
             cells[name]["calibration"] = {
@@ -176,6 +178,7 @@ def evaluate(
                 "coordinates": count,
                 "counts": [within1, within2, count],
             }
+            cells[name].update(coverage_cell(counts))
         results["scenarios"].setdefault(scenario.group, {})[scenario.label] = cells
     return results
 
@@ -200,6 +203,7 @@ def _score_cell(scenario: Scenario, seed: int, takes: list[Take], methods: Mappi
             estimate = result.take.positions
             if result.std_mm is not None:
                 _add_calibration(calib, name, take.positions, estimate, result.std_mm, mask)
+                add_coverage(calib, name, take.positions, result, mask)
             filled[name] = mask & ~np.isnan(estimate[..., 0])
             squared[name] = ((estimate - take.positions) ** 2).sum(axis=-1)  # squared 3-D errors
             totals[name][0] += float(squared[name][filled[name]].sum())

@@ -1,0 +1,63 @@
+"""The 95 % radius of a filled sample: a sphere around the filled position that holds the true
+position 95 % of the time, calibrated on its own from the self-validation errors.
+
+The errors are heavy-tailed, so a Gaussian scale fit for one std misses the 95 % level. Per
+distance bin, the radius factor is a split-conformal quantile of ``|e| / std`` over the
+validation samples: ``e`` the 3-D error of the combination (cross-fitted, the error model of
+every other validation gap judging the rest, where there are four gaps or more; in sample
+otherwise) and ``std`` the calibrated per-axis std the fill reports there. The radius of a
+filled sample is its bin's factor times its std. A bin with fewer than ``MIN_BIN_GAPS``
+validation gaps or ``MIN_BIN_SAMPLES`` samples takes the factor of all bins pooled; without
+validation samples the Gaussian's ``CHI3_95`` applies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mocap_core.adaptive.ensemble import N_BINS
+
+COVERAGE = 0.95
+CHI3_95 = 2.7954834829151074  # sqrt of the chi-square (3 degrees) 95 % quantile: a Gaussian's radius factor
+MIN_BIN_GAPS = 10  # validation gaps a bin needs for a factor of its own (errors within a gap are one curve)
+MIN_BIN_SAMPLES = 50
+
+
+def conformal_quantile(scores: np.ndarray, coverage: float = COVERAGE) -> float:
+    """The split-conformal quantile of ``scores``: the ceil((n + 1) coverage)-th smallest, the
+    largest score when n is too small for that (NaN without scores)."""
+    scores = np.sort(scores[np.isfinite(scores)])
+    n = scores.size
+    if n == 0:
+        return float("nan")
+    rank = min(int(np.ceil((n + 1) * coverage)), n)
+    return float(scores[rank - 1])
+
+
+def radius_factors(scores: np.ndarray, bins: np.ndarray, gaps: np.ndarray | None) -> np.ndarray:
+    """(N_BINS,) radius factor per distance bin from the validation ``scores`` (|3-D error| / std,
+    NaN where none), their ``bins`` and validation ``gaps``."""
+    ok = np.isfinite(scores)
+    scores, bins = scores[ok], bins[ok]
+    pooled = conformal_quantile(scores)
+    if not np.isfinite(pooled):
+        return np.full(N_BINS, CHI3_95)
+    factors = np.full(N_BINS, pooled)
+    gaps = None if gaps is None else gaps[ok]
+    for b in range(N_BINS):
+        here = bins == b
+        n_gaps = here.sum() if gaps is None else np.unique(gaps[here]).size
+        if here.sum() >= MIN_BIN_SAMPLES and n_gaps >= MIN_BIN_GAPS:
+            factors[b] = conformal_quantile(scores[here])
+    return factors
+
+
+def radius_scores(errors: np.ndarray, variance: np.ndarray) -> np.ndarray:
+    """(s,) the 3-D error size over the per-axis std: ``errors`` (s, 3), ``variance`` (s,) per axis."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.linalg.norm(errors, axis=1) / np.sqrt(variance)
+
+
+def radius_mm(std: np.ndarray, factor: np.ndarray) -> np.ndarray:
+    """The 95 % radius from the per-axis ``std`` and the samples' radius ``factor`` (NaN: the Gaussian's)."""
+    return std * np.where(np.isfinite(factor), factor, CHI3_95)
