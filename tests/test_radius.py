@@ -34,6 +34,9 @@ def test_the_conformal_quantile_takes_the_rank_of_n_plus_one():
     assert conformal_quantile(scores) == 96.0
     assert conformal_quantile(np.arange(1.0, 11.0)) == 10.0  # too few for 95 %: the largest
     assert np.isnan(conformal_quantile(np.array([np.nan])))
+    # the correction counts units (validation gaps), not samples: 50 gaps, ceil(100 * 0.95 * 51 / 50)
+    assert conformal_quantile(scores, units=50) == 97.0
+    assert conformal_quantile(scores, units=19) == 100.0
 
 
 def test_a_bin_with_few_gaps_takes_the_pooled_factor():
@@ -44,8 +47,8 @@ def test_a_bin_with_few_gaps_takes_the_pooled_factor():
     scores[bins == 0] *= 2.0
     factors = radius_factors(scores, bins, gaps)
     assert factors.shape == (N_BINS,)
-    assert factors[0] == conformal_quantile(scores[bins == 0])
-    assert factors[1] == conformal_quantile(scores) == factors[5]
+    assert factors[0] == conformal_quantile(scores[bins == 0], units=200)
+    assert factors[1] == conformal_quantile(scores, units=200) == factors[5]
     assert (radius_factors(np.full(3, np.nan), np.zeros(3, int), None) == CHI3_95).all()
 
 

@@ -3,7 +3,8 @@ position 95 % of the time, calibrated on its own from the self-validation errors
 
 The errors are heavy-tailed, so a Gaussian scale fit for one std misses the 95 % level. Per
 distance bin, the radius factor is a split-conformal quantile of ``|e| / std`` over the
-validation samples: ``e`` the 3-D error of the combination (cross-fitted, the error model of
+validation samples, its finite-sample correction counting validation gaps, not samples (the
+errors within a gap are one smooth curve): ``e`` the 3-D error of the combination (cross-fitted, the error model of
 every other validation gap judging the rest, where there are four gaps or more; in sample
 otherwise) and ``std`` the calibrated per-axis std the fill reports there. The radius of a
 filled sample is its bin's factor times its std. A bin with fewer than ``MIN_BIN_GAPS``
@@ -19,19 +20,21 @@ from mocap_core.adaptive.ensemble import N_BINS
 
 COVERAGE = 0.95
 CHI3_95 = 2.7954834829151074  # sqrt of the chi-square (3 degrees) 95 % quantile: a Gaussian's radius factor
-MIN_BIN_GAPS = 10  # validation gaps a bin needs for a factor of its own (errors within a gap are one curve)
+MIN_BIN_GAPS = 30  # validation gaps a bin needs for a factor of its own
 MIN_BIN_SAMPLES = 50
 
 
-def conformal_quantile(scores: np.ndarray, coverage: float = COVERAGE) -> float:
-    """The split-conformal quantile of ``scores``: the ceil((n + 1) coverage)-th smallest, the
-    largest score when n is too small for that (NaN without scores)."""
+def conformal_quantile(scores: np.ndarray, coverage: float = COVERAGE, units: int | None = None) -> float:
+    """The split-conformal quantile of ``scores`` from ``units`` exchangeable units (default: the
+    scores): the smallest score with a share ``coverage * (units + 1) / units`` at or below it,
+    the largest when that share exceeds 1 (NaN without scores)."""
     scores = np.sort(scores[np.isfinite(scores)])
     n = scores.size
     if n == 0:
         return float("nan")
-    rank = min(int(np.ceil((n + 1) * coverage)), n)
-    return float(scores[rank - 1])
+    units = n if units is None else max(int(units), 1)
+    rank = min(int(np.ceil(n * coverage * (units + 1) / units - 1e-9)), n)
+    return float(scores[max(rank, 1) - 1])
 
 
 def radius_factors(scores: np.ndarray, bins: np.ndarray, gaps: np.ndarray | None) -> np.ndarray:
@@ -39,16 +42,16 @@ def radius_factors(scores: np.ndarray, bins: np.ndarray, gaps: np.ndarray | None
     NaN where none), their ``bins`` and validation ``gaps``."""
     ok = np.isfinite(scores)
     scores, bins = scores[ok], bins[ok]
-    pooled = conformal_quantile(scores)
+    gaps = np.arange(len(scores)) if gaps is None else gaps[ok]
+    pooled = conformal_quantile(scores, units=np.unique(gaps).size)
     if not np.isfinite(pooled):
         return np.full(N_BINS, CHI3_95)
     factors = np.full(N_BINS, pooled)
-    gaps = None if gaps is None else gaps[ok]
     for b in range(N_BINS):
         here = bins == b
-        n_gaps = here.sum() if gaps is None else np.unique(gaps[here]).size
+        n_gaps = np.unique(gaps[here]).size
         if here.sum() >= MIN_BIN_SAMPLES and n_gaps >= MIN_BIN_GAPS:
-            factors[b] = conformal_quantile(scores[here])
+            factors[b] = conformal_quantile(scores[here], units=n_gaps)
     return factors
 
 
