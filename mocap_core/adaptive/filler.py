@@ -15,14 +15,14 @@ from mocap_core.adaptive.ensemble import Samples, distance_bins
 from mocap_core.adaptive.members import MEMBER_NAMES, Member, PassContext, fit_gaussian, members_named
 from mocap_core.adaptive.passes import InlineExecutor, PassResult, PendingPass, combine_split, executor_for
 from mocap_core.adaptive.probes import gap_factors
-from mocap_core.adaptive.radius import radius_mm
+from mocap_core.adaptive.radius import limited_fill
 from mocap_core.adaptive.validation import ValidationPlan, validation_plan
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.kernels.blas import one_blas_thread
 from mocap_core.kernels.gaps import gap_ids
 from mocap_core.kernels.rigid import distance_spread
-from mocap_core.result import FillResult, merge_estimate
+from mocap_core.result import FillResult
 from mocap_core.take import Take
 
 
@@ -105,8 +105,7 @@ class AdaptiveFiller(BodyPoseFiller):
     max_std_mm : float or None, default None
         Filled samples whose std exceeds this many mm are left missing; None: all kept.
     max_r95_mm : float or None, default None
-        Filled samples whose 95 % radius (``adaptive.radius``) exceeds this many mm are left
-        missing; None: all kept.
+        The same for the 95 % radius (``adaptive.radius``).
     min_observed_markers : int, default 4
         Frames with fewer observed markers are left missing.
     n_threads : int, default 2
@@ -199,25 +198,14 @@ class AdaptiveFiller(BodyPoseFiller):
         with one_blas_thread():
             world, std, factor = self._combined(take)
         world = spline_on_short_gaps(take, world, self.short_gap_s * take.frame_rate)
-        result = merge_estimate(take, world, self.method)
-        std = np.where(result.filled, std, np.nan)
-        r95 = radius_mm(std, factor)
-        too_wide = (std > self.max_std_mm) if self.max_std_mm is not None else np.zeros_like(result.filled)
-        if self.max_r95_mm is not None:
-            too_wide = too_wide | (r95 > self.max_r95_mm)
-        if too_wide.any():
-            world[result.filled & too_wide] = np.nan
-            result = merge_estimate(take, world, self.method)
-            std, r95 = (np.where(result.filled, values, np.nan) for values in (std, r95))
-        return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std, r95_mm=r95)
+        return limited_fill(take, world, std, factor, self.method, self.max_std_mm, self.max_r95_mm)
 
     def active_members(self) -> tuple[Member, ...]:
         """The members switched on (``members``) that the model can feed, the Gaussian first."""
         return tuple(member for member in members_named(self.members) if member.available(self))
 
     def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The combined estimate, std and 95 % radius factor (``adaptive.radius``; NaN: the
-        Gaussian's) of every missing sample."""
+        """The combined estimate, std and 95 % radius factor (``adaptive.radius``) of every missing sample."""
         members = self.active_members()
         spread = distance_spread(take.positions) if any(m.uses_spread for m in members) else None
         if not (self.self_validation and len(members) > 1):
@@ -296,8 +284,7 @@ class AdaptiveFiller(BodyPoseFiller):
     def _final_combination(self, take: Take, real: PassResult, plan: ValidationPlan, seen, unseen_model, factors, pool):
         """The real pass's members combined by the error models: ``seen`` for the markers the
         take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
-        world, std = real.estimates[0].copy(), real.std.copy()
-        factor = np.full(std.shape, np.nan)  # the 95 % radius over the std
+        world, std, factor = real.estimates[0].copy(), real.std.copy(), np.full(real.std.shape, np.nan)
         bins = distance_bins(take.observed, take.frame_rate)
         unseen = ~take.observed.any(axis=0)
         for model, part in ((seen, ~unseen), (unseen_model, unseen)):
@@ -306,10 +293,8 @@ class AdaptiveFiller(BodyPoseFiller):
             t, i = np.nonzero(~take.observed & part[None, :])
             gaps = plan.real_gaps[t, i]
             scale = None if factors is None else factors[:, gaps]
-            samples = real.samples(t, i, bins, scale, gaps)
-            combined, variance = combine_split(pool, model, samples)
+            combined, variance = combine_split(pool, model, real.samples(t, i, bins, scale, gaps))
             world[t, i] = combined
             std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
-            if model.radius is not None:
-                factor[t, i] = np.where(np.isnan(variance), np.nan, model.radius[samples.bins])
+            factor[t, i] = np.where(np.isnan(variance), np.nan, model.radius[bins[t, i]])  # radius over std
         return world, std, factor

@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 from mocap_core.adaptive.ensemble import N_BINS
+from mocap_core.result import FillResult, merge_estimate
+from mocap_core.take import Take
 
 COVERAGE = 0.95
 CHI3_95 = 2.7954834829151074  # sqrt of the chi-square (3 degrees) 95 % quantile: a Gaussian's radius factor
@@ -64,3 +66,28 @@ def radius_scores(errors: np.ndarray, variance: np.ndarray) -> np.ndarray:
 def radius_mm(std: np.ndarray, factor: np.ndarray) -> np.ndarray:
     """The 95 % radius from the per-axis ``std`` and the samples' radius ``factor`` (NaN: the Gaussian's)."""
     return std * np.where(np.isfinite(factor), factor, CHI3_95)
+
+
+def limited_fill(
+    take: Take,
+    world: np.ndarray,
+    std: np.ndarray,
+    factor: np.ndarray,
+    method: str,
+    max_std_mm: float | None,
+    max_r95_mm: float | None,
+) -> FillResult:
+    """``take`` filled by the estimate ``world`` (frames, markers, 3) with its ``std`` and 95 %
+    radius (``factor`` times the std), the samples whose std exceeds ``max_std_mm`` or whose
+    radius exceeds ``max_r95_mm`` left missing (None: no limit)."""
+    result = merge_estimate(take, world, method)
+    std = np.where(result.filled, std, np.nan)
+    r95 = radius_mm(std, factor)
+    too_wide = np.zeros(result.filled.shape, dtype=bool)
+    for values, limit in ((std, max_std_mm), (r95, max_r95_mm)):
+        if limit is not None:
+            too_wide |= values > limit
+    if too_wide.any():
+        result = merge_estimate(take, np.where((result.filled & too_wide)[..., None], np.nan, world), method)
+        std, r95 = (np.where(result.filled, values, np.nan) for values in (std, r95))
+    return FillResult(result.take, result.filled, result.unfilled, method, std_mm=std, r95_mm=r95)
