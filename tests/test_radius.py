@@ -53,7 +53,7 @@ def test_a_bin_with_few_gaps_takes_the_pooled_factor():
 
 
 def test_r95_is_given_exactly_for_filled_samples_and_covers_the_held_out_errors(gapped_85_02, filled_85_02):
-    """85_02 (subject 85, unseen by the model of subject 02), N = 10: 3-D errors within r95 90.4 %,
+    """85_02 (subject 85, unseen by the model of subject 02), N = 10: 3-D errors within r95 92.5 %,
     per-axis errors within one std 68.2 %."""
     take, _, removed = gapped_85_02
     result = filled_85_02
