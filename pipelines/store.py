@@ -2,7 +2,7 @@
 
 Layout: ``ROOT/dataset=<name>/subject=<id>/<take_id>.parquet``. Columns are those of
 ``mocap_core.io.parquet`` (one row per frame and marker: frame, time_s, marker, x, y, z,
-observed, filled, std_mm) plus take_id and split, so takes of one subject that share frame
+observed, filled, std_mm, r95_mm) plus take_id and split, so takes of one subject that share frame
 numbers stay apart in a query over the store; file metadata adds take_id, subject, dataset
 and split to that module's (frame_rate, first_frame, units, marker_set, source_sha256).
 """
