@@ -71,7 +71,9 @@ def fit_error_model(
     c = np.ones(errors.estimates.shape[1], dtype=bool) if calibrated is None else calibrated
     rows = errors.rows(c)
     combined = model.combine(rows)  # errors combine linearly
-    in_sample = _normalised(*combined, rows.bins)
+    bins, gaps = rows.bins, rows.gaps
+    del rows  # the members' estimates at every sample: not kept through the halves (peak memory)
+    in_sample = _normalised(*combined, bins)
     factor = _calibration(*_square_sums(*in_sample))
     parts = [(in_sample, factor)]  # normalised errors and the factor that scales them
     crossed_errors = []
@@ -83,22 +85,23 @@ def fit_error_model(
     if calibration == "shares":
         scaled = [z / np.sqrt(f[b])[:, None] for (z, b), f in parts]  # each a mean square of 1
         factor = factor * share_scale(np.concatenate(scaled)) ** 2
-    radius = _radius(combined, rows, factor, crossed_errors, [test[c] for _, test in halves])
+    radius = _radius(combined, bins, gaps, factor, crossed_errors, [test[c] for _, test in halves])
     return dataclasses.replace(model, calibration=factor, radius=radius)
 
 
-def _radius(combined, rows: Samples, factor: np.ndarray, crossed_errors: list, crossed_rows: list) -> np.ndarray:
+def _radius(combined, bins, gaps, factor: np.ndarray, crossed_errors: list, crossed_rows: list) -> np.ndarray:
     """(bins,) the 95 % radius factors (``adaptive.radius``) of the std calibrated by ``factor``:
-    the cross-fitted 3-D errors (``crossed_errors``, of the calibrated ``rows`` ``crossed_rows``)
-    where there are halves, else the in-sample ones (``combined``), over the std the fill reports."""
+    the cross-fitted 3-D errors (``crossed_errors``, at the calibrated samples ``crossed_rows``,
+    of ``bins`` and ``gaps``) where there are halves, else the in-sample ones (``combined``),
+    over the std the fill reports."""
     error, variance = combined
-    variance = variance * factor[rows.bins]
+    variance = variance * factor[bins]
     if not crossed_errors:
-        return radius_factors(radius_scores(error, variance), rows.bins, rows.gaps)
-    scores = np.full(len(rows.bins), np.nan)
+        return radius_factors(radius_scores(error, variance), bins, gaps)
+    scores = np.full(len(bins), np.nan)
     for half_error, index in zip(crossed_errors, crossed_rows, strict=True):
         scores[index] = radius_scores(half_error, variance[index])
-    return radius_factors(scores, rows.bins, rows.gaps)
+    return radius_factors(scores, bins, gaps)
 
 
 def share_scale(normalised: np.ndarray) -> float:
