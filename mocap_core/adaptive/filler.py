@@ -10,26 +10,22 @@ from concurrent.futures import Executor
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from mocap_core.adaptive.calibration import fit_error_model
-from mocap_core.adaptive.ensemble import Samples, distance_bins
+from mocap_core.adaptive.combination import final_combination, validation_error_model
 from mocap_core.adaptive.members import MEMBER_NAMES, Member, PassContext, fit_gaussian, members_named
 from mocap_core.adaptive.passes import (
     InlineExecutor,
-    PassResult,
     PendingPass,
-    combine_split,
     executor_for,
     held_estimate,
     held_samples,
 )
-from mocap_core.adaptive.probes import gap_factors
+from mocap_core.adaptive.radius import limited_fill
 from mocap_core.adaptive.validation import ValidationPlan, validation_plan
 from mocap_core.fillers.body_space import BodyPoseFiller
 from mocap_core.fillers.interpolation import spline_on_short_gaps
 from mocap_core.kernels.blas import one_blas_thread
-from mocap_core.kernels.gaps import gap_ids
 from mocap_core.kernels.rigid import distance_spread
-from mocap_core.result import FillResult, merge_estimate
+from mocap_core.result import FillResult
 from mocap_core.take import Take
 
 # Longer takes run their passes on one thread: overlapped, a pass's largest steps (the Gaussian's
@@ -115,6 +111,8 @@ class AdaptiveFiller(BodyPoseFiller):
         into the gap (0: off).
     max_std_mm : float or None, default None
         Filled samples whose std exceeds this many mm are left missing; None: all kept.
+    max_r95_mm : float or None, default None
+        The same for the 95 % radius (``adaptive.radius``).
     min_observed_markers : int, default 4
         Frames with fewer observed markers are left missing.
     n_threads : int, default 2
@@ -155,6 +153,7 @@ class AdaptiveFiller(BodyPoseFiller):
         validation_frames: int | None = None,
         border_offset_s: float = 0.25,
         max_std_mm: float | None = None,
+        max_r95_mm: float | None = None,
         min_observed_markers: int = 4,
         n_threads: int = 2,
     ):
@@ -187,6 +186,7 @@ class AdaptiveFiller(BodyPoseFiller):
         self.validation_frames = validation_frames
         self.border_offset_s = border_offset_s
         self.max_std_mm = max_std_mm
+        self.max_r95_mm = max_r95_mm
         self.min_observed_markers = min_observed_markers
         self.n_threads = n_threads
 
@@ -204,26 +204,20 @@ class AdaptiveFiller(BodyPoseFiller):
         check_is_fitted(self, "body_space_")
         # small matrices: a multi-threaded BLAS only adds overhead (4x slower on 2 busy cores)
         with one_blas_thread():
-            world, std = self._combined(take)
+            world, std, factor = self._combined(take)
         world = spline_on_short_gaps(take, world, self.short_gap_s * take.frame_rate)
-        result = merge_estimate(take, world, self.method)
-        std = np.where(result.filled, std, np.nan)
-        if self.max_std_mm is not None:
-            world[result.filled & (std > self.max_std_mm)] = np.nan
-            result = merge_estimate(take, world, self.method)
-            std = np.where(result.filled, std, np.nan)
-        return FillResult(result.take, result.filled, result.unfilled, self.method, std_mm=std)
+        return limited_fill(take, world, std, factor, self.method, self.max_std_mm, self.max_r95_mm)
 
     def active_members(self) -> tuple[Member, ...]:
         """The members switched on (``members``) that the model can feed, the Gaussian first."""
         return tuple(member for member in members_named(self.members) if member.available(self))
 
-    def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray]:
-        """The combined estimate and std of every missing sample."""
+    def _combined(self, take: Take) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The combined estimate, std and 95 % radius factor (``adaptive.radius``) of every missing sample."""
         members = self.active_members()
         spread = distance_spread(take.positions) if any(m.uses_spread for m in members) else None
         if not (self.self_validation and len(members) > 1):
-            return self._unvalidated(take, members, spread)
+            return *self._unvalidated(take, members, spread), np.full(take.observed.shape, np.nan)
         # Self-validation: hide samples in gaps like the take's own (and probes of its gaps),
         # measure every member there, combine by the measured errors; the take's EM starts
         # from the validation take's model, which never sees the samples it is scored on.
@@ -234,16 +228,16 @@ class AdaptiveFiller(BodyPoseFiller):
             never_seen = self._start_never_seen_pass(members, take, plan, spread, pool)
             real = self._start_pass(members, take, spread, pool, checked.model, early=real_early)
             n_gaps = int(plan.real_gaps.max()) + 1
-            seen_model, factors = self._validation_error_model(plan.check, plan.hidden, checked, plan.probed, n_gaps)
+            seen_model, factors = validation_error_model(self, plan.check, plan.hidden, checked, plan.probed, n_gaps)
             del checked  # its take and estimates: no longer needed
             unseen_model = seen_model
             if never_seen is not None:
-                unseen = self._validation_error_model(plan.check, plan.proxies, never_seen, robust=False)[0]
+                unseen = validation_error_model(self, plan.check, plan.proxies, never_seen, robust=False)[0]
                 unseen_model = unseen or seen_model
             del never_seen
             result = real.result(self.error_guides)
             del real
-            return self._final_combination(take, result, plan, seen_model, unseen_model, factors, pool)
+            return final_combination(take, result, plan, seen_model, unseen_model, factors, pool)
 
     def _unvalidated(self, take: Take, members, spread) -> tuple[np.ndarray, np.ndarray]:
         """Without self-validation: the Gaussian, overridden where a member so marked has an estimate."""
@@ -287,43 +281,3 @@ class AdaptiveFiller(BodyPoseFiller):
         if plan.proxies is None or (take.observed.any(axis=0)).sum() <= self.min_observed_markers:
             return None
         return self._start_pass(members, plan.check.with_missing(plan.proxies), spread, pool, wanted=plan.proxies)
-
-    def _validation_error_model(self, take: Take, hidden, checked: PendingPass, probed=None, n_gaps=0, robust=True):
-        """The members' error model measured on ``hidden`` observed samples of ``take`` filled by
-        ``checked`` (None without any); with ``probed`` (``adaptive.probes.gap_probes``), the factors
-        of the ``n_gaps`` real gaps. ``robust``: False for never-seen markers, whose one gap is the
-        whole take (robust gap weights measured worse there)."""
-        result = checked.result(self.error_guides)
-        t, i = np.nonzero(hidden)
-        bins = distance_bins(checked.take.observed, take.frame_rate)
-        samples = result.samples(t, i, bins, gaps=gap_ids(hidden)[t, i])
-        names = result.names
-        del result  # a long take's peak: the pass's estimates beside their errors
-        errors = samples.estimates  # a copy already: made errors in place
-        errors -= take.positions[t, i]
-        errors = Samples(errors, samples.bins, i, samples.guide, gaps=samples.gaps)
-        calibrated = None if probed is None else probed[t, i] < 0  # probes' frames are the harder ones
-        robust = self.robust_gap_weights and robust
-        options = self.calibration, calibrated, self.spread_guide, robust, names
-        error_model = fit_error_model(errors, take.n_markers, self.validation_prior_gaps, *options)
-        if probed is None or error_model is None:
-            return error_model, None
-        p = probed[t, i] >= 0
-        return error_model, gap_factors(error_model, errors.rows(p), probed[t, i][p], n_gaps, self.probe_prior_gaps)
-
-    def _final_combination(self, take: Take, real: PassResult, plan: ValidationPlan, seen, unseen_model, factors, pool):
-        """The real pass's members combined by the error models: ``seen`` for the markers the
-        take shows (its variances scaled by the probes' gap ``factors``), ``unseen_model`` for the others."""
-        world, std = real.dense(real.estimates[0]), real.std.copy()
-        bins = distance_bins(take.observed, take.frame_rate)
-        unseen = ~take.observed.any(axis=0)
-        for model, part in ((seen, ~unseen), (unseen_model, unseen)):
-            if model is None:
-                continue
-            t, i = np.nonzero(~take.observed & part[None, :])
-            gaps = plan.real_gaps[t, i]
-            scale = None if factors is None else factors[:, gaps]
-            combined, variance = combine_split(pool, model, real.samples(t, i, bins, scale, gaps))
-            world[t, i] = combined
-            std[t, i] = np.where(np.isnan(variance), std[t, i], np.sqrt(variance))
-        return world, std
