@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 
-from mocap_core.io.model_store import save_model
 from tests.conftest import ROOT, SAMPLES
 
 TAKE = SAMPLES / "85_02.c3d"  # the model is trained on 02_05, another subject
@@ -61,11 +60,6 @@ def _left_after(session: int, grace_s: float) -> list[str]:
 
 def _command(*args: str) -> list[str]:
     return [sys.executable, "-c", "import sys; from mocap_fill.cli import main; sys.exit(main())", *map(str, args)]
-
-
-@pytest.fixture(scope="module")
-def model_dir(liu_model_small, tmp_path_factory) -> Path:
-    return save_model(liu_model_small, tmp_path_factory.mktemp("model") / "m")
 
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to list processes")
