@@ -78,6 +78,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="another take of the same subject (its static trial, say): markers a take never shows are "
         "placed where this subject wears them (repeatable)",
     )
+    fill.add_argument(
+        "--session",
+        choices=("on", "off"),
+        default="on",
+        help="adaptive: fill each take with the other inputs of its session (same folder, same subject) as "
+        "subject takes (default on)",
+    )
     fill.add_argument("--format", choices=("c3d", "trc", "parquet"), default="c3d")
     fill.add_argument(
         "--lock-timeout-s", type=float, default=60.0, help="wait this long for another fill writing to OUT_DIR"

@@ -28,6 +28,7 @@ from mocap_core.io.model_store import model_identity, save_model
 from mocap_core.kernels.gaps import gap_runs
 from mocap_core.markerset import MarkerSet
 from mocap_core.methods import build_methods
+from mocap_core.sessions import SessionTakes
 from mocap_core.take import Take, model_mismatch
 from mocap_fill.inputs import check_fits, expand_inputs, inputs_with_outputs, resolve_marker_set
 from mocap_fill.progress import progress, say
@@ -89,10 +90,14 @@ def cmd_fill(args: argparse.Namespace) -> int:
     run_record: dict = {"method": filler.method, "settings": filler_settings(filler)}
     if args.model:
         run_record["model"] = {"path": str(Path(args.model).resolve()), "sha256": model_identity(args.model)}
+    subject_takes: list[Take] = []
     if args.subject_take:
         subject_takes = _subject_takes(args.subject_take, marker_set, args.method)  # checked before the lookup
         filler = filler.for_subject(subject_takes)
         run_record["subject_takes"] = [{"path": str(Path(t.source_path)), "sha256": t.sha256} for t in subject_takes]
+    uses_sessions = getattr(args, "session", "on") != "off" and args.method == "adaptive" and marker_set is not None
+    sessions = SessionTakes([path for path, _ in pairs], marker_set) if uses_sessions else None
+    base_filler = methods[args.method]
     out_dir.mkdir(parents=True, exist_ok=True)
     failures: list[dict] = []
     filled: list[FileFilled] = []
@@ -109,7 +114,10 @@ def cmd_fill(args: argparse.Namespace) -> int:
                 claimed[target] = path
                 chosen_set = marker_set or _marker_set_option(args.marker_set, path)
                 take, labels = read_for_model(path, chosen_set, args.format == "trc", model_set=marker_set is not None)
-                done = fill_file(path, Chosen(filler, take, labels, run_record), [target])
+                take_filler, record = filler, run_record
+                if sessions is not None:
+                    take_filler, record = _with_session(base_filler, filler, subject_takes, sessions, path, run_record)
+                done = fill_file(path, Chosen(take_filler, take, labels, record), [target])
             except FILE_ERRORS as exc:
                 failures.append({"file": str(path), "reason": failure_line(path, exc)})
                 print(f"mocap-fill: {failures[-1]['reason']}", file=sys.stderr)
@@ -123,6 +131,19 @@ def cmd_fill(args: argparse.Namespace) -> int:
         print(f"mocap-fill: {len(failures)} of {len(pairs)} inputs failed", file=sys.stderr)
         return 1
     return 0
+
+
+def _with_session(base, filler, subject_takes: list[Take], sessions: SessionTakes, path: Path, record: dict):
+    """The filler for ``path`` given its session's other takes (and any ``--subject-take``), and
+    its run record naming them; a session take that cannot be used is skipped and said so."""
+    mates, session = sessions.for_take(path)
+    if session is None:
+        return filler, record
+    for line in session["skipped"]:
+        print(f"mocap-fill: {line}", file=sys.stderr)
+    if mates:
+        filler = base.for_subject(subject_takes + mates)
+    return filler, record | {"session": session}
 
 
 def _output_folder(out: Path, inputs: list[Path]) -> Path:

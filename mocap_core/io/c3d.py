@@ -119,6 +119,14 @@ def _model_output_labels(c3d) -> set[str]:
 
 
 @_names_the_file
+def subject_names(path: str | Path) -> list[str]:
+    """Who the file says it holds: its SUBJECTS:NAMES, else its labels' subject prefixes (``[]``: no word)."""
+    c3d = _open(Path(path))
+    names = [str(x).strip() for x in (_param(c3d, "SUBJECTS", "NAMES", []) or []) if str(x).strip()]
+    return list(dict.fromkeys(names)) or list(dict.fromkeys(p for x in point_labels(c3d) if (p := subject_prefix(x))))
+
+
+@_names_the_file
 def marker_labels(path: str | Path) -> list[str]:
     """Canonical labels of the file's marker points (no model outputs, no unlabelled points)."""
     path = Path(path)
