@@ -91,34 +91,13 @@ class SessionTakes:
     set than the model's, is skipped for the session, and the fill of every take goes on."""
 
     def __init__(self, inputs: Sequence[str | Path], marker_set) -> None:
-        from mocap_core.io.c3d import subject_names
-        from mocap_core.io.isolated import DEFAULT_MEMORY_CAP, DEFAULT_TIMEOUT_S, run_isolated
-
         self.marker_set = marker_set
         self._read: dict[Path, object] = {}  # path: Take, or the one line why it cannot be used
-        facts = []
-        for path in map(Path, inputs):
-            try:
-                names = run_isolated(subject_names, (path,), path, DEFAULT_TIMEOUT_S, DEFAULT_MEMORY_CAP)
-            except Exception:  # the file's own fill reports what is wrong with it
-                names = None
-            facts.append(TakeFacts(path, tuple(names) if names is not None else ("?", "?")))
-        self.mates = group_sessions(facts, still=self._still)
+        self.mates = group_sessions(input_facts(inputs), still=self._still)
 
     def _take(self, path: Path):
         if path not in self._read:
-            from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated
-            from mocap_core.take import model_mismatch
-
-            try:
-                take = read_take_isolated(path, self.marker_set)
-                reason = model_mismatch(take, marker_labels_isolated(path))
-                if reason is None and not take.observed.any():
-                    reason = "no marker is observed in any frame"
-                self._read[path] = take if reason is None else f"{path}: {reason}"
-            except Exception as exc:  # one bad session take never stops a fill
-                text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                self._read[path] = text if str(path) in text else f"{path}: {text}"
+            self._read[path] = read_session_take(path, self.marker_set)
         return self._read[path]
 
     def _still(self, path: Path) -> bool:
@@ -128,15 +107,52 @@ class SessionTakes:
     def for_take(self, path: str | Path) -> tuple[list, dict | None]:
         """The session's other takes usable for ``path`` and what ``fill.json`` records of them
         (None: the take is alone in its session)."""
-        mates = self.mates.get(Path(path), [])
-        if not mates:
-            return [], None
-        takes, used, skipped = [], [], []
-        for mate in mates:
-            take = self._take(mate)
-            if isinstance(take, str):
-                skipped.append(f"session take skipped: {take}")
-                continue
-            takes.append(take)
-            used.append({"path": str(mate), "sha256": take.sha256, "static": static_trial(mate, take.positions)})
-        return takes, {"takes": used, "skipped": skipped}
+        return session_takes(self.mates.get(Path(path), []), self._take)
+
+
+def read_session_take(path: Path, marker_set):
+    """A session take read in a child as ``marker_set``, or the one line why it cannot be used."""
+    from mocap_core.io.isolated import marker_labels_isolated, read_take_isolated
+    from mocap_core.take import model_mismatch
+
+    try:
+        take = read_take_isolated(path, marker_set)
+        reason = model_mismatch(take, marker_labels_isolated(path))
+        if reason is None and not take.observed.any():
+            reason = "no marker is observed in any frame"
+        return take if reason is None else f"{path}: {reason}"
+    except Exception as exc:  # one bad session take never stops a fill
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return text if str(path) in text else f"{path}: {text}"
+
+
+def session_takes(mates: Sequence[Path], read: Callable[[Path], object]) -> tuple[list, dict | None]:
+    """The takes of ``mates`` that ``read`` gives (it returns a Take or a reason) and the record
+    of them for ``fill.json``: used takes (path, sha256, static) and skipped ones (None: no mates)."""
+    if not mates:
+        return [], None
+    takes, used, skipped = [], [], []
+    for mate in mates:
+        take = read(Path(mate))
+        if isinstance(take, str):
+            skipped.append(f"session take skipped: {take}")
+            continue
+        takes.append(take)
+        used.append({"path": str(mate), "sha256": take.sha256, "static": static_trial(Path(mate), take.positions)})
+    return takes, {"takes": used, "skipped": skipped}
+
+
+def input_facts(inputs: Sequence[str | Path]) -> list[TakeFacts]:
+    """Each input's subjects as the file names them (read in a child); an unreadable file gets
+    an ambiguous answer, so it joins no session (its own fill reports what is wrong with it)."""
+    from mocap_core.io.c3d import subject_names
+    from mocap_core.io.isolated import DEFAULT_MEMORY_CAP, DEFAULT_TIMEOUT_S, run_isolated
+
+    facts = []
+    for path in map(Path, inputs):
+        try:
+            names = tuple(run_isolated(subject_names, (path,), path, DEFAULT_TIMEOUT_S, DEFAULT_MEMORY_CAP))
+        except Exception:
+            names = ("?", "?")
+        facts.append(TakeFacts(path, names))
+    return facts

@@ -3,6 +3,7 @@ never stopping the batch, inputs never modified, reruns skipping what is done.""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from pathlib import Path
@@ -20,6 +21,7 @@ from mocap_core.io.locking import folder_lock, remove_stale_parts
 from mocap_core.io.model_store import load_model
 from mocap_core.markerset import best_marker_set
 from mocap_core.routing import missing_samples
+from mocap_core.sessions import group_sessions, input_facts, is_still, read_session_take, session_takes
 from mocap_core.take import model_mismatch
 from mocap_fill.progress import progress
 from pipelines import tracking
@@ -28,12 +30,15 @@ FALLBACK_METHOD = "trial-pca"  # for takes of a marker set no model knows: needs
 
 
 @task
-def fill_take_task(source: str, relative: str, models: dict, outbox: str, method: str, settings: dict) -> dict:
+def fill_take_task(
+    source: str, relative: str, models: dict, outbox: str, method: str, settings: dict, session: list | None = None
+) -> dict:
     """Fill one take into ``outbox/relative`` (its place in the inbox's tree) with the model of
     the marker set that best matches the file's physical markers (``models``: {set: [version,
     directory]}); a take that matches no model's set is filled by the model-free fallback on
     its own markers, and the report says so. Skipped if already filled the same way; an output
-    found without its fill.json is filled again."""
+    found without its fill.json is filled again. ``session``: the other takes of its session
+    (``mocap_core.sessions``), the subject takes of an adaptive fill."""
     path, target = Path(source), Path(outbox) / relative
     outputs = [target, target.with_suffix(".parquet")]
     try:
@@ -45,21 +50,56 @@ def fill_take_task(source: str, relative: str, models: dict, outbox: str, method
             return {"file": relative, "status": "skipped"}  # decided from fill.json: no C3D read
         lone = bool(lone_outputs(outputs))
         chosen, version = _choose(path, loaded, method, settings)
+        if session and version != "none" and method == "adaptive":
+            chosen = _with_session(chosen, session)
         if _already_done(path, outputs, chosen.record):
             return {"file": relative, "status": "skipped"}
         done = fill_file(path, chosen, outputs)
     except FILE_ERRORS as exc:
         return {"file": relative, "status": "rejected", "reason": failure_line(path, exc)}
-    return {
-        "file": relative,
-        "status": "filled",
-        "method": done.result.method,
-        "model_version": version,
-        "filled": done.result.n_filled,
-        "left": done.result.n_unfilled,
-        "marker_set": chosen.take.marker_set.name,
-        "left_open": done.report["left_open"],
-    } | ({"repaired": "an output without its fill.json was filled again"} if lone else {})
+    return (
+        {
+            "file": relative,
+            "status": "filled",
+            "method": done.result.method,
+            "model_version": version,
+            "filled": done.result.n_filled,
+            "left": done.result.n_unfilled,
+            "marker_set": chosen.take.marker_set.name,
+            "left_open": done.report["left_open"],
+        }
+        | ({"repaired": "an output without its fill.json was filled again"} if lone else {})
+        | ({"session": done.report["session"]} if "session" in done.report else {})
+    )
+
+
+def _with_session(chosen: Chosen, session: list) -> Chosen:
+    """``chosen`` with its filler placing never-seen markers from the session's other takes."""
+    marker_set = chosen.take.marker_set
+    takes, record = session_takes([Path(p) for p in session], lambda p: _session_take(str(p), _stamp(p), marker_set))
+    filler = chosen.filler.for_subject(takes) if takes else chosen.filler
+    return dataclasses.replace(chosen, filler=filler, record=chosen.record | {"session": record})
+
+
+def _stamp(path: Path) -> tuple:
+    try:
+        stat = path.stat()
+    except OSError:
+        return ()
+    return (stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _session_take(path: str, _stamp: tuple, marker_set):
+    """Each session take read once per version of the file, for every take of its session."""
+    return read_session_take(Path(path), marker_set)
+
+
+def _still(path: Path) -> bool:
+    try:
+        return is_still(read_take_isolated(path).positions)
+    except FILE_ERRORS:
+        return False
 
 
 def _choose(path: Path, loaded: dict, method: str, settings: dict) -> tuple[Chosen, str]:
@@ -122,17 +162,21 @@ def fill_flow(
     lock_timeout_s: float = 60.0,
     method: str = "adaptive",
     settings: dict | None = None,
+    session: bool = True,
 ) -> dict:
     """Fill every take in ``inbox`` not yet filled by the current model and settings; bad
     files are listed in ``outbox/rejected.json`` and never stop the batch; inputs are never
-    modified. A second job on the same outbox waits up to ``lock_timeout_s``, then gives up."""
+    modified. A second job on the same outbox waits up to ``lock_timeout_s``, then gives up.
+    ``session``: fill each adaptive take with the other takes of its session (``mocap_core.sessions``)."""
     typed = check_settings(method, settings)
     with folder_lock(Path(outbox), timeout_s=lock_timeout_s):
         remove_stale_parts(Path(outbox))
-        return _fill_batch(inbox, outbox, model_dir, method, typed)
+        return _fill_batch(inbox, outbox, model_dir, method, typed, session)
 
 
-def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, settings: dict) -> dict:
+def _fill_batch(
+    inbox: str, outbox: str, model_dir: str | None, method: str, settings: dict, session: bool = True
+) -> dict:
     if not Path(inbox).is_dir():
         raise ValueError(f"{inbox}: the inbox is not a folder")
     if model_dir is None:
@@ -148,6 +192,7 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
     out = Path(outbox)
     out.mkdir(parents=True, exist_ok=True)
     sources = sorted(p for p in Path(inbox).rglob("*") if p.suffix.lower() == ".c3d" and p.is_file())
+    mates = group_sessions(input_facts(sources), still=_still) if session and method == "adaptive" else {}
     futures = fill_take_task.map(
         [str(p) for p in sources],
         [str(p.relative_to(inbox)) for p in sources],  # the outbox mirrors the inbox's tree
@@ -155,6 +200,7 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         outbox=unmapped(str(out)),
         method=unmapped(method),
         settings=unmapped(settings),
+        session=[[str(m) for m in mates.get(p, [])] for p in sources],
     )
     with progress("fill", len(sources), "takes") as step:
         for done, future in enumerate(as_completed(futures), 1):
@@ -171,6 +217,7 @@ def _fill_batch(inbox: str, outbox: str, model_dir: str | None, method: str, set
         "filled_by_model": _count_by_model(records, model_names),
         "left_open": {r["file"]: r["left_open"] for r in records if r.get("left_open")},
         "rejected": rejected,
+        "sessions": {r["file"]: r["session"] for r in records if r.get("session")},
     }
     write_json(out / "rejected.json", rejected)
     write_json(out / "batch.json", summary)

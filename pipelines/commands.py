@@ -89,7 +89,12 @@ def _run_step(args: argparse.Namespace) -> int:
 
             flow = flow.with_options(task_runner=DaskTaskRunner(address=args.dask_address))
         result = flow(
-            args.inbox, args.outbox, args.model, method=args.method, settings=parse_assignments(args.set, "--set")
+            args.inbox,
+            args.outbox,
+            args.model,
+            method=args.method,
+            settings=parse_assignments(args.set, "--set"),
+            session=args.session != "off",
         )
     else:
         result = flows.retrain_flow(args.inbox, args.manifests, _store(args), params=params)
@@ -137,6 +142,7 @@ def deployments(args: argparse.Namespace) -> list:
             "model_dir": absolute(args.model),
             "method": args.method,
             "settings": fill_settings,
+            "session": args.session != "off",
         },
         schedules=[Cron(args.cron, timezone="UTC")],
     )
@@ -295,3 +301,9 @@ def _fill_options(parser) -> None:
 
     parser.add_argument("--method", choices=METHODS, default="adaptive")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fill-time setting")
+    parser.add_argument(
+        "--session",
+        choices=("on", "off"),
+        default="on",
+        help="adaptive: fill each take with the other takes of its session (same folder, same subject)",
+    )

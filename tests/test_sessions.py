@@ -112,3 +112,56 @@ def test_fill_uses_the_session_and_a_lone_take_is_unchanged(model_dir, tmp_path)
     assert "session" not in json.loads((tmp_path / "out_off" / "85_02.fill.json").read_text())
     assert (tmp_path / "alone_on" / "85_02.c3d").read_bytes() == (tmp_path / "alone_off" / "85_02.c3d").read_bytes()
     assert "session" not in json.loads((tmp_path / "alone_on" / "85_02.fill.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def flows(tmp_path_factory):
+    import os
+
+    from pipelines import settings
+
+    saved = {k: os.environ.get(k) for k in ("MOCAP_FILL_HOME", "MLFLOW_TRACKING_URI", "PREFECT_HOME")}
+    for key in saved:
+        os.environ.pop(key, None)
+    settings.configure(tmp_path_factory.mktemp("mocap-fill-home"))
+    from pipelines import flows
+
+    yield flows
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+@pytest.mark.slow
+def test_bulk_fill_uses_the_session_and_names_it_in_batch_json(flows, model_dir, tmp_path):
+    """The inbox holds 85_02 with RFHD never shown, its early frames as another take of the
+    subject, and a take of another subject (02_05): 85_02 is filled with the early take (named
+    with its sha256 in fill.json and batch.json), 02_05 alone; ``session=False`` uses none."""
+    source = SAMPLES / "85_02.c3d"
+    full = read_take(source, CMU41)
+    head = CMU41.index("RFHD")
+    inbox = tmp_path / "inbox"
+    inbox.mkdir()
+    hidden = np.broadcast_to((np.arange(full.n_markers) == head)[None, :], full.observed.shape)
+    early = np.broadcast_to(np.arange(full.n_frames)[:, None] >= 400, full.observed.shape)
+    write_filled_c3d(source, full.with_missing(hidden), inbox / "85_02.c3d")
+    write_filled_c3d(source, full.with_missing(early), inbox / "85_02_early.c3d")
+    shutil.copy(SAMPLES / "02_05.c3d", inbox / "02_05.c3d")
+    errors = {}
+    for session in (True, False):
+        outbox = tmp_path / f"outbox_{session}"
+        summary = flows.fill_flow(str(inbox), str(outbox), str(model_dir), session=session)
+        assert summary["filled"] == 3 and not summary["rejected"]
+        filled = read_take(outbox / "85_02.c3d", CMU41).positions[:, head]
+        errors[session] = np.sqrt(np.mean(((filled - full.positions[:, head]) ** 2).sum(axis=1)))
+        if session:
+            (used,) = summary["sessions"]["85_02.c3d"]["takes"]
+            assert Path(used["path"]).name == "85_02_early.c3d" and len(used["sha256"]) == 64
+            assert "02_05.c3d" not in summary["sessions"]
+            batch = json.loads((outbox / "batch.json").read_text())
+            assert batch["sessions"]["85_02.c3d"]["takes"][0]["sha256"] == used["sha256"]
+        else:
+            assert summary["sessions"] == {}
+    assert errors[True] < 0.5 * errors[False], errors
