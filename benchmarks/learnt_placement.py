@@ -13,8 +13,9 @@ without its similarity weights (every training take alike), adaptive without and
 and an oracle, "own placement": the placement learnt from the held-out take itself, truth
 included, which is how far knowing where this subject wears the marker would go; and, where
 every subject has more than one take (gait_pig), adaptive given the subject's other takes
-(``for_subject``, ``mocap-fill fill --subject-take``), which a lab has in its static trial and
-the session's other trials. The scenario's best peer is the trained global PCA.
+(``for_subject``, ``mocap-fill fill --subject-take``, and a session's other takes in ``fill``
+and the bulk flow; subjects from data_manifests/gait_pig.csv), which a lab has in its static
+trial and the session's other trials. The scenario's best peer is the trained global PCA.
 """
 
 from __future__ import annotations
@@ -51,7 +52,9 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     scenario = next(s for s in scenarios() if s.label == args.scenario)
-    marker_set, subject_key = (PIG59, lambda n: n[:5]) if args.data == "gait_pig" else (CMU41, subject_of)
+    marker_set, subject_key = (
+        (PIG59, _manifest_subjects("gait_pig").get) if args.data == "gait_pig" else (CMU41, subject_of)
+    )
     takes = {p.name: read_take(p, marker_set) for p in sorted((DATA / args.data).glob("*.c3d"))}
     seeds = parse_int_list(args.seeds)
     sums: dict = defaultdict(lambda: np.zeros(2))
@@ -99,6 +102,15 @@ def main(argv=None) -> int:
         out = {"data": args.data, "scenario": args.scenario, "seeds": args.seeds, "rmse_mm": rows}
         args.json.write_text(json.dumps(out, indent=1))
     return 0
+
+
+def _manifest_subjects(data: str) -> dict[str, str]:
+    """{file name: subject} from data_manifests/<data>.csv."""
+    import csv
+
+    manifest = Path(__file__).resolve().parents[1] / "data_manifests" / f"{data}.csv"
+    rows = csv.DictReader(line for line in manifest.read_text().splitlines() if not line.startswith("#"))
+    return {Path(row["path"]).name: row["subject"] for row in rows}
 
 
 def _add_errors(sums: dict, take, gapped, mask, estimates: dict, marker_set) -> None:

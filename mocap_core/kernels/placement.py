@@ -27,6 +27,7 @@ N_PARTNERS = 7
 MAX_FRAMES = 40  # per training take: enough for a mean position and its spread, and training stays fast
 USABLE_SHARE = 0.9  # a partner must be seen in this share of the take's frames
 PER_TAKE_TRIPLES = 32  # most consistent triples of each marker whose per-take positions are kept
+TRAINING_SPREAD_WEIGHT = 1.0  # with_subject: the training's spread of a triple, added to the subject's to rank it
 
 
 @dataclass(frozen=True)
@@ -178,21 +179,35 @@ def place_unseen(positions: np.ndarray, placements: Placements) -> tuple[np.ndar
 def with_subject(placements: Placements, subject: Placements) -> Placements:
     """``placements`` with every marker that ``subject`` (fitted on takes of one subject) places
     taken from there instead: that subject's own mean position, no longer weighted by the
-    training takes'; markers it never shows keep the training takes' placement."""
+    training takes'; markers it never shows keep the training takes' placement.
+
+    The subject's triples are ranked by their spread in the subject's takes plus
+    ``TRAINING_SPREAD_WEIGHT`` times their spread in the training: one or two takes cannot show
+    that a triple moves against the marker between takes (the wrist bar turns with the forearm
+    against the elbow, and in a gait trial it hardly turns at all), the training's takes can.
+    Triples the training has no spread for are not used; a marker left with none keeps the
+    training's placement."""
     if subject.refs.shape != placements.refs.shape:
         shapes = f"{subject.refs.shape[:2]} against the model's {placements.refs.shape[:2]}"
         raise ValueError(f"subject placements of another shape (markers, triples): {shapes}")
-    placed = (subject.refs >= 0).all(axis=2).any(axis=1)  # (markers,)
-
-    def merged(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return np.where(placed.reshape(-1, *[1] * (a.ndim - 1)), b, a)
-
+    refs, local, spread = placements.refs.copy(), placements.local.copy(), placements.spread.copy()
+    placed = np.zeros(len(refs), dtype=bool)
+    for marker in np.flatnonzero((subject.refs >= 0).all(axis=2).any(axis=1)):
+        training = {
+            tuple(r): s for r, s in zip(placements.refs[marker].tolist(), placements.spread[marker], strict=True)
+        }
+        theirs = np.array([training.get(tuple(r), np.inf) for r in subject.refs[marker].tolist()])
+        usable = (subject.refs[marker] >= 0).all(axis=1) & np.isfinite(subject.spread[marker])
+        score = np.where(usable, subject.spread[marker] + TRAINING_SPREAD_WEIGHT * theirs, np.inf)
+        order = [t for t in np.argsort(score, kind="stable") if np.isfinite(score[t])]
+        if not order:
+            continue
+        placed[marker] = True
+        refs[marker], spread[marker] = -1, np.inf
+        refs[marker, : len(order)] = subject.refs[marker, order]
+        local[marker, : len(order)] = subject.local[marker, order]
+        spread[marker, : len(order)] = subject.spread[marker, order]
     take_local = placements.take_local
     if take_local is not None:  # no per-take positions for the subject's markers: their own mean is used
         take_local = np.where(placed[None, :, None, None], np.nan, take_local)
-    return Placements(
-        refs=merged(placements.refs, subject.refs),
-        local=merged(placements.local, subject.local),
-        spread=merged(placements.spread, subject.spread),
-        take_local=take_local,
-    )
+    return Placements(refs=refs, local=local, spread=spread, take_local=take_local)
