@@ -165,3 +165,31 @@ def test_bulk_fill_uses_the_session_and_names_it_in_batch_json(flows, model_dir,
         else:
             assert summary["sessions"] == {}
     assert errors[True] < 0.5 * errors[False], errors
+
+
+@pytest.mark.slow
+@needs_gait
+def test_the_subjects_elbow_is_not_placed_on_the_turning_wrist_bar():
+    """HC040's other take ranks the wrist bar (RWRA, RWRB) first for RELB: within a gait trial it
+    hardly turns against the elbow, between takes it does (223 mm from it). The training's spread
+    of the triple, added to the subject's, ranks a steadier triple first (measured: 223 -> 66 mm)."""
+    from mocap_core.kernels.placement import fit_placements, place_unseen, with_subject
+    from mocap_core.markerset import PIG59
+
+    others = sorted(p for p in GAIT.glob("*.c3d") if not p.name.startswith("HC040"))
+    training = fit_placements([read_take(path, PIG59) for path in others])  # every other subject
+    filled, other = (read_take(GAIT / f"{name}.c3d", PIG59) for name in ("HC040A14", "HC040A40"))
+    elbow = PIG59.index("RELB")
+    gapped = filled.positions.copy()
+    gapped[:, elbow] = np.nan
+    own_only = fit_placements([other])
+    errors = {}
+    for name, placements in (
+        ("subject's ranking", own_only),
+        ("with the training's", with_subject(training, own_only)),
+    ):
+        estimate = place_unseen(gapped, placements)[0][:, elbow]
+        errors[name] = np.sqrt(np.nanmean(((estimate - filled.positions[:, elbow]) ** 2).sum(axis=1)))
+    assert errors["subject's ranking"] > 100 and errors["with the training's"] < 0.4 * errors["subject's ranking"], (
+        errors
+    )
