@@ -107,7 +107,7 @@ def test_the_final_combination_in_halves_by_marker_equals_the_whole():
 def test_the_fill_is_the_same_with_the_combination_in_one_piece(liu_model_small, sample_takes, monkeypatch):
     """The filler's halves against one ``combine`` of all the samples, on a real take with gaps
     and a marker it never shows."""
-    import mocap_core.adaptive.filler as adaptive
+    import mocap_core.adaptive.combination as adaptive
 
     take = sample_takes["85_02.c3d"]
     gapped = _gapped(take, 10)

@@ -231,6 +231,7 @@ def test_schedules_are_cron_deployments(home):
         retrain_cron="0 4 * * 0",
         method="adaptive",
         set=["prior_frames=500"],
+        session="on",
     )
     cleanup, retrain = deployments(args)
     assert cleanup.parameters["inbox"] == str(Path("in").resolve())  # a worker may start anywhere
