@@ -17,6 +17,7 @@ def _gapped(take, n_missing, seed=0):
     return take.with_missing(removed)
 
 
+@pytest.mark.slow
 def test_threads_give_the_same_fill_and_std(liu_model_small, sample_takes):
     take = sample_takes["85_02.c3d"]
     gapped = _gapped(take, 10)

@@ -128,6 +128,7 @@ def test_a_daemonic_caller_gets_the_same_isolation_through_a_subprocess(monkeypa
         run_isolated(time.sleep, (30,), "slow.c3d", 0.5, None)
 
 
+@pytest.mark.slow
 def test_children_do_not_rerun_the_callers_main_script(tmp_path):
     # A script without a __main__ guard (and whose imports may be slow, like a Prefect flow's)
     # must not be re-run in every child, as multiprocessing's forkserver would by default.

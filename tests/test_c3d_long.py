@@ -50,6 +50,7 @@ def long_file(tmp_path_factory):
     return path, n, take, target, moved
 
 
+@pytest.mark.slow
 def test_a_take_of_over_100000_frames_is_read_whole(long_file):
     _path, n, take, _target, _moved = long_file
     assert n > 100_000 and take.n_frames == n
@@ -60,6 +61,7 @@ def test_a_take_of_over_100000_frames_is_read_whole(long_file):
     assert take.first_frame == short.first_frame
 
 
+@pytest.mark.slow
 def test_a_take_of_over_100000_frames_is_written_whole(long_file):
     _path, n, take, target, moved = long_file
     back = read_take(target, CMU41)
@@ -70,6 +72,7 @@ def test_a_take_of_over_100000_frames_is_written_whole(long_file):
     assert layout.n_frames == n and layout.scale == float(layout.param("POINT", "SCALE")[0]) < 0
 
 
+@pytest.mark.slow
 def test_py_c3d_sees_every_frame_of_the_written_long_take(long_file):
     c3d = pytest.importorskip("c3d")
     _path, n, take, target, _moved = long_file

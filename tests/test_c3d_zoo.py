@@ -42,6 +42,7 @@ def test_zoo_file_reads_or_fails_clearly(path):
         assert take.n_frames > 0 and take.n_markers > 0
 
 
+@pytest.mark.slow
 @needs_zoo
 def test_reading_the_whole_zoo_stays_under_a_gigabyte():
     script = (
@@ -76,6 +77,7 @@ def test_zoo_file_survives_fill_and_write(path, tmp_path):
     np.testing.assert_allclose(back.positions, result.take.positions, atol=0.05, equal_nan=True)
 
 
+@pytest.mark.slow
 @needs_zoo
 def test_info_over_the_zoo_prints_no_traceback(capsys):
     from mocap_fill.cli import main

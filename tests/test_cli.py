@@ -127,6 +127,7 @@ def test_fill_refuses_a_take_of_another_marker_set(model_dir, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []  # no output, and no lock file left behind
 
 
+@pytest.mark.slow
 def test_same_named_inputs_never_overwrite_each_other(tmp_path, capsys):
     """Files given by name keep their name: a second with the same name is refused, not
     written over the first; a folder's takes keep their place in its tree."""

@@ -75,6 +75,7 @@ def test_matched_ratio_compares_on_the_samples_both_filled(sample_takes):
     assert matched_ratio(cells, "skips marker 0", "fills all") == pytest.approx(6.0 / 4.0)
 
 
+@pytest.mark.slow
 def test_parallel_evaluation_gives_the_same_numbers(sample_takes, liu_model_small):
     from mocap_core.fillers.interpolation import LinearInterpolationFiller
 

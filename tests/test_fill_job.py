@@ -148,6 +148,7 @@ def test_an_output_never_appears_without_its_fill_json(tmp_path):
     assert not list(out.glob(".*.part*"))
 
 
+@pytest.mark.slow
 def test_a_rerun_of_the_bulk_fill_repairs_a_lone_output_or_fill_json(tmp_path):
     """The bulk flow's per-take task, run directly: a take whose fill.json was lost, or whose
     output was lost, is filled again; one complete is skipped."""

@@ -34,6 +34,7 @@ def _run(*args: str, cwd) -> subprocess.CompletedProcess:
         (["pipeline", "train", str(ROOT / "data_manifests" / "samples.csv"), "--param", "nope=1"], "nope"),
     ],
 )
+@pytest.mark.slow
 def test_bad_pipeline_arguments_fail_in_one_line_before_prefect_starts(args, message, tmp_path):
     done = _run(*args, cwd=tmp_path)
     assert done.returncode == 1

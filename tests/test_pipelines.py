@@ -215,6 +215,7 @@ def test_bulk_fill_rejects_bad_files_and_skips_done(home, flows, trained, tmp_pa
     assert {p.name: p.read_bytes() for p in inbox.iterdir()} == before
 
 
+@pytest.mark.slow
 def test_schedules_are_cron_deployments(home):
     import argparse
 

@@ -107,6 +107,7 @@ def test_parquet_and_fill_json_carry_r95(model_dir, tmp_path):
     assert gap["r95_mm_max"] == report["r95_mm_max"] == round(float(r95[filled].max()), 2)
 
 
+@pytest.mark.slow
 def test_pyfunc_output_has_r95(liu_model_small, gapped_85_02):
     pytest.importorskip("mlflow")
     from pipelines.pyfunc_model import filled_frame
@@ -119,6 +120,7 @@ def test_pyfunc_output_has_r95(liu_model_small, gapped_85_02):
     assert frame["r95_mm"][~frame["filled"]].isna().all()
 
 
+@pytest.mark.slow
 def test_evaluate_reports_the_coverage_of_std_and_r95(model_dir, tmp_path):
     report = tmp_path / "report"
     args = ["evaluate", str(SAMPLES / "85_02.c3d"), "--model", str(model_dir), "--methods", "adaptive,spline"]

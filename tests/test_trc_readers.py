@@ -68,6 +68,7 @@ def gait_trc(tmp_path_factory) -> Path:
     return out / "btk_Gait.trc"
 
 
+@pytest.mark.slow
 def test_gait_trc_has_every_column_in_every_row(gait_trc):
     labels, _, positions = read_trc_strictly(gait_trc)
     missing = np.isnan(positions)
@@ -77,6 +78,7 @@ def test_gait_trc_has_every_column_in_every_row(gait_trc):
     assert len(labels) == positions.shape[1]
 
 
+@pytest.mark.slow
 def test_missing_samples_are_written_as_opensim_writes_them():
     positions = np.arange(3 * 2 * 3, dtype=float).reshape(3, 2, 3)
     positions[1, 1] = np.nan
@@ -84,6 +86,7 @@ def test_missing_samples_are_written_as_opensim_writes_them():
     assert text.split("\n")[7].split("\t")[-3:] == ["nan", "nan", "nan"]
 
 
+@pytest.mark.slow
 def test_opensim_reads_the_gait_trc(gait_trc):
     """In a child: OpenSim's reader throws C++ exceptions the test should see as a failure, not a crash."""
     pytest.importorskip("opensim")
