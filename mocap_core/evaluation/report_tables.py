@@ -13,7 +13,7 @@ def fmt(value: float) -> str:
 
 def rmse_table(rows: dict[str, dict[str, dict]], methods: list[str], with_spread: bool = True) -> list[str]:
     labels = list(rows)
-    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    lines = _header(labels)
     for method in methods:
         cells = []
         for label in labels:
@@ -31,7 +31,7 @@ def rmse_table(rows: dict[str, dict[str, dict]], methods: list[str], with_spread
 def subset_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[str]:
     """Per scenario and method: RMSE over the seen samples / over the never-seen samples."""
     labels = list(rows)
-    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    lines = _header(labels)
     for method in methods:
         cells = []
         for label in labels:
@@ -44,7 +44,7 @@ def subset_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[s
 
 def largest_table(rows: dict[str, dict[str, dict]], methods: list[str]) -> list[str]:
     labels = list(rows)
-    lines = ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    lines = _header(labels)
     for method in methods:
         lines.append(f"| {method} | " + " | ".join(fmt(rows[lab][method]["max_error_mm"]) for lab in labels) + " |")
     return lines
@@ -62,3 +62,8 @@ def matched_table(scenarios: dict[str, dict], methods: list[str], ours: str) -> 
             cells.append("n/a" if not np.isfinite(ratio) else f"{ratio:.2f}")
         lines.append(f"| {other} | " + " | ".join(cells) + " |")
     return lines
+
+
+def _header(labels: list[str]) -> list[str]:
+    """A Markdown table's first two lines: a method column, then one column per label."""
+    return ["| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
